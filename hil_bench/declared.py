@@ -1,0 +1,71 @@
+"""Declared parameters: every gain, threshold and plant constant is declared once.
+
+Each parameter carries its unit, default, bounds and a one-line reason, in the
+style of ros2_controllers' generate_parameter_library. The declarations are
+pydantic models: pydantic gives us unknown-key rejection, type coercion, bounds
+and an error *location* (the key path) for free, which a hand-written checker
+would have to re-implement. Models are frozen, so a parameter set handed to a
+pure step function cannot change under it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Declared(BaseModel):
+    """Base for every declared parameter set: strict keys, frozen, validated defaults."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def param(
+    default: Any,
+    *,
+    unit: str,
+    doc: str,
+    ge: float | None = None,
+    le: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+) -> Any:
+    """Declare one parameter: default, unit, bounds and a one-line source or reason."""
+    return Field(
+        default,
+        ge=ge,
+        le=le,
+        gt=gt,
+        lt=lt,
+        description=doc,
+        json_schema_extra={"unit": unit},
+    )
+
+
+def describe(model: type[BaseModel], prefix: str = "") -> list[dict[str, Any]]:
+    """Flatten a declared model into rows (key, unit, default, bounds, doc) for docs and the CLI."""
+    rows: list[dict[str, Any]] = []
+    for name, field in model.model_fields.items():
+        key = f"{prefix}{name}"
+        ann = field.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            rows.extend(describe(ann, key + "."))
+            continue
+        extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+        bounds = {}
+        for meta in field.metadata:
+            for attr in ("ge", "le", "gt", "lt"):
+                value = getattr(meta, attr, None)
+                if value is not None:
+                    bounds[attr] = value
+        rows.append(
+            {
+                "key": key,
+                "unit": extra.get("unit", ""),
+                "default": field.default,
+                "bounds": bounds,
+                "doc": field.description or "",
+            }
+        )
+    return rows
