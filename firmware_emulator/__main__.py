@@ -1,0 +1,3 @@
+from firmware_emulator.cli import main
+
+main()

@@ -1,0 +1,340 @@
+"""The finger DSP's firmware: state machine, command watchdog, E2E checks, frame I/O.
+
+The DSP is written as the firmware would be: it sees frames and the time of
+its own clock, and it answers with frames. It owns no bus and reads no clock
+(``on_frame`` and ``on_time`` are given ``now_ns``), so the same object runs
+in lock-step under a simulated clock and in real time in its own thread or
+process (``firmware_emulator.node``).
+
+State machine (ros2_control's lifecycle in firmware terms): BOOT -> READY after
+the boot time; READY -> ENABLED on ENABLE; ENABLED -> READY on DISABLE; any ->
+FAULT on a watchdog, joint-limit, over-torque or internal fault, with the motors
+off; FAULT -> READY on RESET_FAULT. Motors produce torque only while ENABLED.
+
+Time modes:
+- lock-step: each valid command advances the plant by exactly one control
+  period, so a run is bit-for-bit repeatable for a seed;
+- real time: the plant is integrated up to ``now_ns`` in fixed sub-steps
+  whenever the DSP is called, so a host that stalls sees the plant keep moving
+  under the last command until the watchdog trips.
+
+Invalid frames (bad CRC, repeated or skipped counter, wrong DLC, unknown id)
+are rejected and counted, never raised; they do not refresh the watchdog.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import can
+
+from firmware_emulator import plant, sensors
+from firmware_emulator.params import PlantParams
+from hil_bench import transmission
+from hil_bench.declared import Declared, param
+from hil_bench.protocol import (
+    ActuatorCommand,
+    Check,
+    DspControl,
+    DspRequest,
+    DspState,
+    DspStatus,
+    Encoders,
+    Fault,
+    JointTorques,
+    Receiver,
+    Sender,
+    SensorStatus,
+)
+
+Pair = tuple[float, float]
+TimeMode = Literal["lockstep", "realtime"]
+
+
+class DspConfig(Declared):
+    """Firmware settings of the emulated DSP."""
+
+    watchdog_ms: float = param(
+        10.0, unit="ms", gt=0, le=10_000, doc="No valid command for this long while ENABLED -> FAULT"
+    )
+    heartbeat_ms: float = param(10.0, unit="ms", gt=0, le=1000, doc="DSP_STATUS period (DBC)")
+    boot_ms: float = param(20.0, unit="ms", ge=0, le=10_000, doc="Self-test time in BOOT")
+    period_us: int = param(
+        1000, unit="us", ge=100, le=100_000, doc="Plant time per command in lock-step"
+    )
+    over_torque_nmm: float = param(
+        1400.0, unit="N·mm", gt=0, le=1600, doc="Joint torque sensor limit; below the 1500 range"
+    )
+    joint_limit_margin_deg: float = param(
+        3.0, unit="deg", ge=0, le=20, doc="How far past a joint range is a joint-limit fault"
+    )
+
+
+class DspEventKind(enum.Enum):
+    STATE = "state"
+    FAULT = "fault"
+    REJECTED = "rejected"
+
+
+@dataclass(frozen=True, slots=True)
+class DspEvent:
+    """A state change or fault, for the emulator's log (not sent on the bus)."""
+
+    t_ns: int
+    kind: DspEventKind
+    detail: str
+
+
+SensorHook = Callable[[sensors.SensorSample, int], sensors.SensorSample]
+
+
+@dataclass
+class DspCounters:
+    commands_applied: int = 0
+    frames_sent: int = 0
+    rejected: int = 0
+    rejected_by: dict[str, int] = field(default_factory=dict)
+
+
+class Dsp:
+    """The emulated finger DSP: call ``on_frame`` per received frame, ``on_time`` often."""
+
+    def __init__(
+        self,
+        plant_params: PlantParams | None = None,
+        config: DspConfig | None = None,
+        *,
+        seed: int = 0,
+        mode: TimeMode = "lockstep",
+        now_ns: int = 0,
+        initial_joint_deg: Pair = (0.0, 0.0),
+    ) -> None:
+        self.plant_params = plant_params or PlantParams()
+        self.config = config or DspConfig()
+        self.mode: TimeMode = mode
+        self.sender = Sender("FINGER_DSP")
+        self.receiver = Receiver("FINGER_DSP", max_counter_gap=1)
+        self.noise = sensors.NoiseSource(seed)
+        self.plant_state = plant.initial_state(self.plant_params, initial_joint_deg)
+        self.state = DspState.BOOT
+        self.faults = Fault.NONE
+        self.counters = DspCounters()
+        self.events: list[DspEvent] = []
+        #: Optional sensor fault injection (issue 7): maps a sample to a faulty one.
+        self.sensor_hook: SensorHook | None = None
+        self._command: Pair = (0.0, 0.0)
+        self._boot_ns = now_ns
+        self._plant_ns = now_ns
+        self._last_cmd_ns: int | None = None
+        self._last_cmd_counter = 0
+        self._max_interval_us = 0
+        self._e2e_since_status = False
+        self._next_status_ns = now_ns + self._heartbeat_ns
+        self._last_sample: sensors.SensorSample | None = None
+
+    # -- configuration -------------------------------------------------
+    @property
+    def _heartbeat_ns(self) -> int:
+        return int(self.config.heartbeat_ms * 1e6)
+
+    @property
+    def _period_ns(self) -> int:
+        return self.config.period_us * 1000
+
+    @property
+    def enabled(self) -> bool:
+        return self.state is DspState.ENABLED
+
+    # -- state machine -------------------------------------------------
+    def _set_state(self, new: DspState, now_ns: int, out: list[can.Message], why: str) -> None:
+        if new is self.state:
+            return
+        self.events.append(DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->{new.name}: {why}"))
+        self.state = new
+        if new is not DspState.ENABLED:
+            self._command = (0.0, 0.0)
+        out.append(self._status_frame())
+
+    def _fault(self, bit: Fault, now_ns: int, out: list[can.Message], why: str) -> None:
+        self.faults |= bit
+        self.events.append(DspEvent(now_ns, DspEventKind.FAULT, f"{bit.name}: {why}"))
+        if self.state is DspState.FAULT:
+            out.append(self._status_frame())
+        else:
+            self._set_state(DspState.FAULT, now_ns, out, why)
+
+    def inject_fault(self, bit: Fault, now_ns: int, why: str = "injected") -> list[can.Message]:
+        """Raise a fault from outside (fault injection: a spurious fault)."""
+        out: list[can.Message] = []
+        self._fault(bit, now_ns, out, why)
+        return out
+
+    def reset(self, now_ns: int) -> list[can.Message]:
+        """A DSP reset: back to BOOT, motors off, counters forgotten; the plant keeps its state."""
+        out: list[can.Message] = []
+        self.events.append(DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->BOOT: reset"))
+        self.state = DspState.BOOT
+        self.faults = Fault.NONE
+        self._command = (0.0, 0.0)
+        self._boot_ns = now_ns
+        self._last_cmd_ns = None
+        self.receiver.resync()
+        self.sender = Sender("FINGER_DSP")
+        out.append(self._status_frame())
+        return out
+
+    # -- frames ---------------------------------------------------------
+    def _status_frame(self) -> can.Message:
+        faults = self.faults | (Fault.E2E if self._e2e_since_status else Fault.NONE)
+        msg = self.sender.encode(
+            DspStatus(
+                self.state,
+                faults,
+                self.counters.rejected,
+                self._last_cmd_counter,
+                self._max_interval_us,
+            )
+        )
+        self._e2e_since_status = False
+        self._max_interval_us = 0
+        self.counters.frames_sent += 1
+        return msg
+
+    def _reject(self, check: Check) -> None:
+        self.counters.rejected += 1
+        key = check.value
+        self.counters.rejected_by[key] = self.counters.rejected_by.get(key, 0) + 1
+        if check in (Check.BAD_CRC, Check.REPEATED_COUNTER, Check.SKIPPED_COUNTER, Check.BAD_DLC):
+            self._e2e_since_status = True
+
+    def on_frame(self, msg: can.Message, now_ns: int) -> list[can.Message]:
+        """Handle one received frame; returns the frames to send (never raises on bad data)."""
+        out = self.on_time(now_ns)
+        rx = self.receiver.receive(msg)
+        if rx.check is Check.NOT_FOR_US:
+            return out  # our own frame echoed back (udp_multicast)
+        if rx.check is not Check.OK:
+            self._reject(rx.check)
+            return out
+        frame = rx.frame
+        if isinstance(frame, ActuatorCommand):
+            self._on_command(frame, now_ns, out)
+        elif isinstance(frame, DspControl):
+            self._on_control(frame, now_ns, out)
+        return out
+
+    def _on_control(self, frame: DspControl, now_ns: int, out: list[can.Message]) -> None:
+        req = frame.request
+        if req is DspRequest.ENABLE and self.state is DspState.READY:
+            self._last_cmd_ns = now_ns  # the watchdog runs from the moment of enabling
+            self._set_state(DspState.ENABLED, now_ns, out, "enable requested")
+        elif req is DspRequest.DISABLE and self.state is DspState.ENABLED:
+            self._set_state(DspState.READY, now_ns, out, "disable requested")
+        elif req is DspRequest.RESET_FAULT and self.state is DspState.FAULT:
+            self.faults = Fault.NONE
+            self._set_state(DspState.READY, now_ns, out, "fault reset requested")
+        else:
+            out.append(self._status_frame())  # answer a request that changes nothing
+
+    def _on_command(self, frame: ActuatorCommand, now_ns: int, out: list[can.Message]) -> None:
+        if self.state is DspState.BOOT:
+            return
+        if self._last_cmd_ns is not None:
+            interval_us = (now_ns - self._last_cmd_ns) // 1000
+            if interval_us > self._max_interval_us:
+                self._max_interval_us = int(interval_us)
+        self._last_cmd_ns = now_ns
+        self._last_cmd_counter = frame.counter
+        if self.state is DspState.ENABLED:
+            self._command = frame.torque_nmm
+        self.counters.commands_applied += 1
+        if self.mode == "lockstep":
+            self._step_plant(self._period_ns)
+            self._plant_ns = now_ns
+        self._check_limits(now_ns, out)
+        self._answer(frame.counter, out)
+
+    def _answer(self, cmd_counter: int, out: list[can.Message]) -> None:
+        p = self.plant_params.sensors
+        sample = sensors.sample(self.plant_state, self.noise.next_pair(p.torque_noise_sigma_nmm), p)
+        if self.sensor_hook is not None:
+            sample = self.sensor_hook(sample, self._plant_ns)
+        self._last_sample = sample
+        status = SensorStatus.OK
+        if sample.saturated[0]:
+            status |= SensorStatus.SENSOR1_SATURATED
+        if sample.saturated[1]:
+            status |= SensorStatus.SENSOR2_SATURATED
+        out.append(self.sender.encode(Encoders(sample.actuator_deg, cmd_counter)))
+        out.append(self.sender.encode(JointTorques(sample.joint_torque_nmm, status, cmd_counter)))
+        self.counters.frames_sent += 2
+
+    # -- time -----------------------------------------------------------
+    def _step_plant(self, dt_ns: int) -> None:
+        self.plant_state = plant.step(
+            self.plant_state, self._command, self.enabled, dt_ns * 1e-9, self.plant_params
+        )
+
+    def _advance_realtime(self, now_ns: int) -> None:
+        period = self._period_ns
+        while now_ns - self._plant_ns >= period:
+            self._step_plant(period)
+            self._plant_ns += period
+        # A remainder of at least one internal sub-step is integrated too, so a
+        # command applies to the plant as it is now, not as it was up to 1 ms ago.
+        rest = now_ns - self._plant_ns
+        if rest * self.plant_params.substeps >= period:
+            self._step_plant(rest)
+            self._plant_ns = now_ns
+
+    def _check_limits(self, now_ns: int, out: list[can.Message]) -> None:
+        if self.state is not DspState.ENABLED:
+            return
+        ps = self.plant_state
+        margin = self.config.joint_limit_margin_deg
+        for (lo, hi), q, name in zip(
+            transmission.JOINT_RANGE_DEG, ps.joint_deg, ("abduction", "flexion"), strict=True
+        ):
+            if q < lo - margin or q > hi + margin:
+                self._fault(Fault.JOINT_LIMIT, now_ns, out, f"{name} at {q:.2f} deg")
+                return
+        limit = self.config.over_torque_nmm
+        for t, name in zip(ps.link_torque_nmm, ("joint1", "joint2"), strict=True):
+            if abs(t) > limit:
+                self._fault(Fault.OVER_TORQUE, now_ns, out, f"{name} torque {t:.0f} N·mm")
+                return
+
+    def on_time(self, now_ns: int) -> list[can.Message]:
+        """Run the DSP's timers up to ``now_ns``: boot, watchdog, plant (real time), heartbeat."""
+        out: list[can.Message] = []
+        if self.mode == "realtime":
+            self._advance_realtime(now_ns)
+        if self.state is DspState.BOOT and now_ns - self._boot_ns >= self.config.boot_ms * 1e6:
+            self.receiver.resync()
+            self._set_state(DspState.READY, now_ns, out, "self-test passed")
+        if (
+            self.state is DspState.ENABLED
+            and self._last_cmd_ns is not None
+            and now_ns - self._last_cmd_ns > self.config.watchdog_ms * 1e6
+        ):
+            gap_ms = (now_ns - self._last_cmd_ns) / 1e6
+            self._fault(Fault.WATCHDOG, now_ns, out, f"no valid command for {gap_ms:.1f} ms")
+        if now_ns >= self._next_status_ns:
+            out.append(self._status_frame())
+            hb = self._heartbeat_ns
+            self._next_status_ns += hb
+            if self._next_status_ns <= now_ns:  # after a stall: no burst of stale heartbeats
+                self._next_status_ns = now_ns + hb
+        return out
+
+    def next_deadline_ns(self) -> int:
+        """When ``on_time`` next has something to do (heartbeat or watchdog)."""
+        deadline = self._next_status_ns
+        if self.state is DspState.ENABLED and self._last_cmd_ns is not None:
+            deadline = min(deadline, self._last_cmd_ns + int(self.config.watchdog_ms * 1e6) + 1)
+        if self.state is DspState.BOOT:
+            deadline = min(deadline, self._boot_ns + int(self.config.boot_ms * 1e6))
+        return deadline

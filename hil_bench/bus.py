@@ -1,0 +1,105 @@
+"""Opening a bus from configuration, in python-can's own terms.
+
+The runner and the emulator only ever see ``can.BusABC``; which interface it is
+comes from ``--interface/--channel/--bitrate/--bus-arg`` or a scenario's
+``bus:`` section, never from ``if interface == ...`` branches elsewhere.
+
+python-can's config files and ``CAN_*`` variables leak unrelated keys into
+explicit ``can.Bus(...)`` calls, so they are ignored unless the user opts in.
+
+``udp_multicast`` is refused outside a private network namespace: its traffic
+must never leave this machine (DESIGN.md §5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+#: The IPv4 multicast group the bench uses for udp_multicast (site-local scope).
+UDP_MULTICAST_GROUP = "239.74.163.2"
+
+
+class BusError(Exception):
+    """A bus that cannot be opened or used; the message names the bus."""
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    interface: str = "virtual"
+    channel: str = "hil-bench"
+    bitrate: int | None = None
+    args: dict[str, Any] = field(default_factory=dict)
+    from_config: bool = False
+
+    def describe(self) -> str:
+        extra = "".join(f" {k}={v}" for k, v in sorted(self.args.items()))
+        rate = f" @ {self.bitrate} bit/s" if self.bitrate else ""
+        return f"{self.interface}:{self.channel}{rate}{extra}"
+
+
+def parse_bus_arg(text: str) -> tuple[str, Any]:
+    """``key=value`` with the value read as int, float, bool or string."""
+    if "=" not in text:
+        raise BusError(f"--bus-arg {text!r}: expected key=value")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key.isidentifier():
+        raise BusError(f"--bus-arg {text!r}: {key!r} is not a valid option name")
+    value: Any = raw
+    low = raw.lower()
+    if low in ("true", "false"):
+        value = low == "true"
+    else:
+        for conv in (int, float):
+            try:
+                value = conv(raw)
+                break
+            except ValueError:
+                pass
+    return key, value
+
+
+def network_interfaces() -> list[str]:
+    """Interfaces of this process's network namespace (from /proc/self/net/dev)."""
+    try:
+        lines = Path("/proc/self/net/dev").read_text().splitlines()[2:]
+    except OSError:
+        return []
+    return [line.split(":", 1)[0].strip() for line in lines if ":" in line]
+
+
+def in_private_netns() -> bool:
+    """True when loopback is the only interface: nothing here can reach another host."""
+    names = network_interfaces()
+    return bool(names) and all(name == "lo" for name in names)
+
+
+def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
+    """Open ``spec`` or raise ``BusError`` with a message naming the bus."""
+    kwargs: dict[str, Any] = dict(spec.args)
+    if spec.interface == "udp_multicast":
+        if not in_private_netns():
+            raise BusError(
+                f"bus {spec.describe()}: udp_multicast is only used inside a private network "
+                "namespace (run with --isolate, or under `unshare -rn`); refusing to send "
+                "multicast on a network with other interfaces "
+                f"({', '.join(network_interfaces()) or 'unknown'})"
+            )
+        channel = spec.channel if spec.channel and spec.channel[0].isdigit() else UDP_MULTICAST_GROUP
+        kwargs.setdefault("fd", False)
+    else:
+        channel = spec.channel
+        if spec.interface == "virtual":
+            kwargs.setdefault("receive_own_messages", receive_own_messages)
+    if spec.bitrate is not None:
+        kwargs.setdefault("bitrate", spec.bitrate)
+    try:
+        if spec.from_config:
+            return can.Bus(channel=channel or None, interface=spec.interface or None, **kwargs)
+        return can.Bus(channel=channel, interface=spec.interface, ignore_config=True, **kwargs)
+    except Exception as exc:  # python-can raises many types; the user needs one clear message
+        raise BusError(f"cannot open bus {spec.describe()}: {type(exc).__name__}: {exc}") from exc

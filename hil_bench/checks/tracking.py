@@ -1,0 +1,80 @@
+"""The paper's tracking metrics.
+
+Windows (written down, as the paper does not say):
+- joint 1 (abduction) position error ``θ1,d − θ1``: every cycle of the run;
+- joint 2 (flexion) torque error ``T_target − T_ext`` (the task target, not the
+  interpolated ``T_d``, so that controllers with and without interpolation are
+  judged against the same thing): from the first switch plus
+  ``host.torque_window_after_switch_s`` to the end of the torque phase (contact
+  loss or the end of the run);
+- joint 1 torque variation, max − min of the abduction torque sensor: over
+  the contact phase, from the first switch to its end.
+"MAE" is the paper's *maximum* absolute error.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from hil_bench.checks import CheckResult, at_most
+from hil_bench.scenario import TrackingExpect
+from hil_bench.trace import TraceBuffer
+
+Array = npt.NDArray[np.float64]
+
+
+def _rmse(e: Array) -> float | None:
+    e = e[~np.isnan(e)]
+    return float(math.sqrt(float(np.mean(e * e)))) if e.size else None
+
+
+def _mae(e: Array) -> float | None:
+    e = e[~np.isnan(e)]
+    return float(np.max(np.abs(e))) if e.size else None
+
+
+def tracking_metrics(
+    buf: TraceBuffer,
+    *,
+    target_nmm: float,
+    switch_cycle: int | None,
+    end_cycle: int | None,
+    window_after_switch_s: float,
+    period_s: float,
+) -> dict[str, float | None]:
+    pos_err = buf.column("ref_pos1_deg") - buf.column("pos1_deg")
+    out: dict[str, float | None] = {
+        "joint1_position_rmse_deg": _rmse(pos_err),
+        "joint1_position_mae_deg": _mae(pos_err),
+        "joint2_torque_rmse_nmm": None,
+        "joint2_torque_mae_nmm": None,
+        "joint1_torque_variation_nmm": None,
+    }
+    if switch_cycle is None:
+        return out
+    end = buf.rows if end_cycle is None else min(end_cycle, buf.rows)
+    start = switch_cycle + round(window_after_switch_s / period_s)
+    if start < end:
+        terr = target_nmm - buf.column("text2_nmm")[start:end]
+        out["joint2_torque_rmse_nmm"] = _rmse(terr)
+        out["joint2_torque_mae_nmm"] = _mae(terr)
+    t1 = buf.column("tmeas1_nmm")[switch_cycle:end]
+    t1 = t1[~np.isnan(t1)]
+    if t1.size:
+        out["joint1_torque_variation_nmm"] = float(np.max(t1) - np.min(t1))
+    return out
+
+
+def tracking_checks(metrics: dict[str, float | None], expect: TrackingExpect | None
+                    ) -> list[CheckResult]:
+    if expect is None:
+        return []
+    out = []
+    for key, limit in expect.model_dump().items():
+        c = at_most(f"tracking.{key}", metrics.get(key), limit)
+        if c is not None:
+            out.append(c)
+    return out

@@ -1,0 +1,29 @@
+"""``hil-bench list``: the shipped scenarios with their descriptions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from hil_bench.cli.common import shipped_scenarios_dir
+from hil_bench.scenario import ScenarioError, load_scenario, scenario_paths
+
+
+@click.command(name="list")
+@click.argument("folder", required=False, type=click.Path(path_type=Path))
+def list_scenarios(folder: Path | None) -> None:
+    """List the scenarios in FOLDER (default: the shipped ones)."""
+    folder = folder or shipped_scenarios_dir()
+    paths = scenario_paths([folder])
+    if not paths:
+        click.echo(f"no scenarios in {folder}")
+        return
+    width = max(len(p.stem) for p in paths)
+    for p in paths:
+        try:
+            sc = load_scenario(p)
+            click.echo(f"{p.stem:<{width}}  {sc.duration_s:>5g} s  {sc.controller.kind:<12} "
+                       f"{sc.description}")
+        except ScenarioError as exc:
+            click.echo(f"{p.stem:<{width}}  INVALID: {str(exc).splitlines()[0]}")

@@ -1,0 +1,34 @@
+"""``hil-bench validate``: check scenarios without running them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from hil_bench.cli.common import EXIT_INPUT
+from hil_bench.scenario import ScenarioError, load_scenario, scenario_paths
+
+
+@click.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
+              help="Override a key, validated like the file.")
+def validate(files: tuple[Path, ...], overrides: tuple[str, ...]) -> None:
+    """Validate scenario files (or folders of them); exit 2 if any is invalid.
+
+    \b
+    Example:
+      hil-bench validate scenarios/ --set seed=3
+    """
+    bad = 0
+    for path in scenario_paths(list(files)):
+        try:
+            sc = load_scenario(path, overrides)
+        except ScenarioError as exc:
+            bad += 1
+            click.echo(str(exc), err=True)
+            continue
+        click.echo(f"ok  {path}  ({sc.name}: {sc.cycles} cycles, {sc.controller.kind}, {sc.mode})")
+    if bad:
+        raise SystemExit(EXIT_INPUT)

@@ -1,0 +1,473 @@
+"""Scenarios: the typed schema of ``scenarios/*.yaml``, loading, overrides, validation.
+
+A scenario is validated completely before anything runs (Drake's typed
+scenario dataclasses are the model). The key names are a user-facing
+contract. Every error names the file, the line and the key path, and the CLI
+turns it into exit code 2, never a traceback.
+
+Overrides (``--set KEY.PATH=VALUE``) are applied to the raw document before
+validation, so they are checked exactly like the file; the value is read as
+YAML (``--set seed=3``, ``--set expect.faults=[watchdog]``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
+
+from firmware_emulator.dsp import DspConfig
+from firmware_emulator.params import PlantParams
+from hil_bench.control.params import ControllerParams
+from hil_bench.declared import Declared, param
+from hil_bench.faults import FaultSpec
+from hil_bench.transmission import JOINT_RANGE_DEG
+from hil_bench.yamlsource import KeyPath, Located, YamlSourceError, load_file, load_text
+
+JOINTS = ("abduction", "flexion")
+
+
+class ScenarioError(Exception):
+    """An invalid scenario: one message, each line ``file:line: key.path: problem``."""
+
+
+# -- reference segments ---------------------------------------------------------------
+
+
+class Hold(Declared):
+    """Hold a constant angle."""
+
+    hold_deg: float = param(..., unit="deg", doc="angle to hold")
+    duration_s: float | None = param(None, unit="s", gt=0, doc="omitted: to the end of the run")
+
+
+class Ramp(Declared):
+    """Move at constant speed, then hold ``to_deg``."""
+
+    from_deg: float | None = param(None, unit="deg", doc="omitted: where the previous one ended")
+    to_deg: float = param(..., unit="deg", doc="end angle")
+    speed_deg_s: float = param(..., unit="deg/s", gt=0, le=2000, doc="constant speed")
+    duration_s: float | None = param(None, unit="s", gt=0, doc="omitted: to the end of the run")
+
+
+class Profile(Declared):
+    """A smooth move to ``to_deg`` in ``duration_s`` (minimum-jerk or cosine)."""
+
+    from_deg: float | None = param(None, unit="deg", doc="omitted: where the previous one ended")
+    to_deg: float = param(..., unit="deg", doc="end angle")
+    duration_s: float = param(..., unit="s", gt=0, doc="duration of the move")
+    profile: Literal["min_jerk", "cosine"] = param("min_jerk", unit="", doc="shape of the move")
+
+
+class Sine(Declared):
+    """``offset + amplitude·sin(2π f t + phase)``, t from the start of the segment."""
+
+    sine_amplitude_deg: float = param(..., unit="deg", ge=0, doc="amplitude")
+    sine_frequency_hz: float = param(..., unit="Hz", gt=0, le=100, doc="frequency")
+    offset_deg: float = param(0.0, unit="deg", doc="centre angle")
+    phase_deg: float = param(0.0, unit="deg", doc="phase at the segment's start")
+    duration_s: float | None = param(None, unit="s", gt=0, doc="omitted: to the end of the run")
+
+
+def _segment_tag(value: Any) -> str | None:
+    if isinstance(value, dict):
+        if "hold_deg" in value:
+            return "hold"
+        if "speed_deg_s" in value:
+            return "ramp"
+        if "sine_amplitude_deg" in value:
+            return "sine"
+        if "to_deg" in value:
+            return "profile"
+        return None
+    for tag, cls in (("hold", Hold), ("ramp", Ramp), ("profile", Profile), ("sine", Sine)):
+        if isinstance(value, cls):
+            return tag
+    return None
+
+
+Segment = Annotated[
+    Annotated[Hold, Tag("hold")]
+    | Annotated[Ramp, Tag("ramp")]
+    | Annotated[Profile, Tag("profile")]
+    | Annotated[Sine, Tag("sine")],
+    Discriminator(
+        _segment_tag,
+        custom_error_type="segment_form",
+        custom_error_message=(
+            "a segment is one of {hold_deg}, {to_deg, speed_deg_s}, "
+            "{to_deg, duration_s, profile} or {sine_amplitude_deg, sine_frequency_hz}"
+        ),
+    ),
+]
+SEGMENT_TAGS = {"hold", "ramp", "profile", "sine"}
+
+
+class ReferenceSpec(Declared):
+    """Segments per joint, in degrees, played one after another."""
+
+    abduction: list[Segment] = Field(default_factory=lambda: [Hold(hold_deg=0.0)], min_length=1)
+    flexion: list[Segment] = Field(default_factory=lambda: [Hold(hold_deg=0.0)], min_length=1)
+
+
+# -- expectations ---------------------------------------------------------------------
+
+
+class SwitchExpect(Declared):
+    count: int | None = param(None, unit="", ge=0, doc="exact number of position->torque switches")
+    time_s: tuple[float, float] | None = param(None, unit="s", doc="window of the first switch")
+    max_jump_nmm: float | None = param(None, unit="N·mm", ge=0, doc="joint command jump")
+    settle_band_pct: float = param(5.0, unit="%", gt=0, le=100, doc="settling band around target")
+    settle_time_s: float | None = param(None, unit="s", gt=0, doc="time into the band after switch")
+    max_overshoot_pct: float | None = param(None, unit="%", ge=0, doc="torque overshoot")
+    contact_lost: bool = param(False, unit="", doc="whether losing contact is the expected outcome")
+
+
+class TrackingExpect(Declared):
+    joint1_position_rmse_deg: float | None = param(None, unit="deg", ge=0, doc="whole run")
+    joint1_position_mae_deg: float | None = param(None, unit="deg", ge=0, doc="whole run, max |e|")
+    joint2_torque_rmse_nmm: float | None = param(None, unit="N·mm", ge=0, doc="contact window")
+    joint2_torque_mae_nmm: float | None = param(None, unit="N·mm", ge=0, doc="contact window")
+    joint1_torque_variation_nmm: float | None = param(None, unit="N·mm", ge=0, doc="max-min")
+
+
+class TimingExpect(Declared):
+    p99_lateness_us: float | None = param(None, unit="us", ge=0, doc="realtime only")
+    max_lateness_us: float | None = param(None, unit="us", ge=0, doc="realtime only")
+    max_missed_deadlines: int | None = param(None, unit="cycles", ge=0, doc="realtime only")
+    p99_compute_us: float | None = param(None, unit="us", ge=0, doc="host compute, both modes")
+
+
+FAULT_EXPECT_NAMES = ("watchdog", "joint_limit", "over_torque", "e2e", "internal")
+
+
+class Expect(Declared):
+    switch: SwitchExpect | None = None
+    tracking: TrackingExpect | None = None
+    timing: TimingExpect | None = None
+    faults: list[Literal["watchdog", "joint_limit", "over_torque", "e2e", "internal"]] = Field(
+        default_factory=list, description="DSP faults that are expected; any other fails the run"
+    )
+    safe_stop_ms: float | None = param(
+        None, unit="ms", gt=0, doc="an expected fault must have the motors off within this time"
+    )
+
+
+class HostSettings(Declared):
+    """The runner's own limits."""
+
+    max_missing_cycles: int = param(
+        5, unit="cycles", ge=1, le=10_000, doc="consecutive cycles without sensor data -> abort"
+    )
+    enable_timeout_ms: float = param(500.0, unit="ms", gt=0, doc="wait for READY/ENABLED")
+    stop_timeout_ms: float = param(200.0, unit="ms", gt=0, doc="wait for the DSP after disable")
+    torque_window_after_switch_s: float = param(
+        0.3, unit="s", ge=0, doc="joint 2 torque errors are computed from switch + this to the end"
+    )
+
+
+class BusSection(Declared):
+    interface: str = param("virtual", unit="", doc="python-can interface")
+    channel: str | None = param(None, unit="", doc="python-can channel")
+    bitrate: int | None = param(None, unit="bit/s", gt=0, doc="bit rate")
+    args: dict[str, Any] = Field(default_factory=dict, description="extra interface options")
+
+
+class Scenario(Declared):
+    name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", max_length=80)
+    description: str = ""
+    duration_s: float = param(..., unit="s", gt=0, le=3600, doc="simulated or wall time")
+    period_us: int = param(1000, unit="us", ge=250, le=20_000, doc="control period")
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    seed: int = param(0, unit="", ge=0, le=2**32 - 1, doc="sensor noise and fault seed")
+    controller: ControllerParams = Field(default_factory=ControllerParams)
+    reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
+    plant: PlantParams = Field(default_factory=PlantParams)
+    dsp: DspConfig = Field(default_factory=DspConfig)
+    host: HostSettings = Field(default_factory=HostSettings)
+    bus: BusSection | None = None
+    faults: list[FaultSpec] = Field(default_factory=list)
+    expect: Expect = Field(default_factory=Expect)
+
+    @property
+    def cycles(self) -> int:
+        return round(self.duration_s * 1e6 / self.period_us)
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        problems: list[tuple[KeyPath, str]] = []
+        for joint, (lo, hi) in zip(JOINTS, JOINT_RANGE_DEG, strict=True):
+            segs = getattr(self.reference, joint)
+            problems += _check_segments(joint, segs, lo, hi, _initial_of(self.plant, joint))
+        sw = self.expect.switch
+        if sw is not None and sw.time_s is not None:
+            a, b = sw.time_s
+            if not (0 <= a < b <= self.duration_s):
+                problems.append(
+                    (("expect", "switch", "time_s"),
+                     f"impossible switch window [{a}, {b}] for a {self.duration_s} s run")
+                )
+        for i, f in enumerate(self.faults):
+            start = f.start_s(self.period_us)
+            if start >= self.duration_s:
+                key = "at_s" if f.at_s is not None else "at_cycle"
+                problems.append((("faults", i, key), f"starts at {start:g} s, after the run ends"))
+        if problems:
+            raise _CrossCheckError(problems)
+        return self
+
+
+class _CrossCheckError(ValueError):
+    def __init__(self, problems: list[tuple[KeyPath, str]]) -> None:
+        super().__init__("; ".join(m for _, m in problems))
+        self.problems = problems
+
+
+def _initial_of(plant: PlantParams, joint: str) -> float | None:
+    value: float | None = getattr(plant.initial, f"{joint}_deg")
+    return value
+
+
+def _check_segments(
+    joint: str, segs: list[Any], lo: float, hi: float, initial: float | None
+) -> list[tuple[KeyPath, str]]:
+    out: list[tuple[KeyPath, str]] = []
+    for i, seg in enumerate(segs):
+        path: KeyPath = ("reference", joint, i)
+        values: list[tuple[str, float]] = []
+        if isinstance(seg, Hold):
+            values.append(("hold_deg", seg.hold_deg))
+        elif isinstance(seg, Ramp | Profile):
+            if seg.from_deg is not None:
+                values.append(("from_deg", seg.from_deg))
+            elif i == 0 and initial is None:
+                out.append(((*path, "from_deg"),
+                            "the first segment needs from_deg (or set plant.initial)"))
+            values.append(("to_deg", seg.to_deg))
+        elif isinstance(seg, Sine):
+            values.append(("offset_deg", seg.offset_deg + seg.sine_amplitude_deg))
+            values.append(("offset_deg", seg.offset_deg - seg.sine_amplitude_deg))
+        for key, v in values:
+            if not lo <= v <= hi:
+                out.append(((*path, key), f"{v:g} deg is outside the {joint} range [{lo:g}, {hi:g}]"))
+                break
+        endless = isinstance(seg, Hold | Ramp | Sine) and seg.duration_s is None
+        if endless and i < len(segs) - 1:
+            out.append((path, "this segment lasts to the end of the run; the ones after it never play"))
+    return out
+
+
+# -- references as arrays -------------------------------------------------------------
+
+
+def _seg_start(seg: Any, prev_end: float) -> float:
+    if isinstance(seg, Hold):
+        return float(seg.hold_deg)
+    if isinstance(seg, Ramp | Profile):
+        return float(seg.from_deg) if seg.from_deg is not None else prev_end
+    return float(seg.offset_deg + seg.sine_amplitude_deg * math.sin(math.radians(seg.phase_deg)))
+
+
+def sample_reference(
+    segs: list[Any], t_s: npt.NDArray[np.float64], initial: float | None = None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Position (deg) and velocity (deg/s) of one joint's segments at times ``t_s``."""
+    pos = np.empty_like(t_s)
+    vel = np.zeros_like(t_s)
+    start_t = 0.0
+    prev_end = initial if initial is not None else _seg_start(segs[0], 0.0)
+    assigned = np.zeros(t_s.shape, dtype=bool)
+    for i, seg in enumerate(segs):
+        last = i == len(segs) - 1
+        dur = seg.duration_s
+        end_t = math.inf if (dur is None or last) else start_t + dur
+        mask = (t_s >= start_t) & (t_s < end_t) & ~assigned
+        tau = t_s[mask] - start_t
+        p0 = _seg_start(seg, prev_end)
+        if isinstance(seg, Hold):
+            pos[mask], vel[mask] = p0, 0.0
+            end_value = p0
+        elif isinstance(seg, Ramp):
+            d = seg.to_deg - p0
+            move_s = abs(d) / seg.speed_deg_s
+            frac = np.clip(tau / move_s, 0.0, 1.0) if move_s > 0 else np.ones_like(tau)
+            pos[mask] = p0 + d * frac
+            vel[mask] = np.where(tau < move_s, math.copysign(seg.speed_deg_s, d), 0.0)
+            end_value = seg.to_deg
+        elif isinstance(seg, Profile):
+            d = seg.to_deg - p0
+            s = np.clip(tau / seg.duration_s, 0.0, 1.0)
+            inside = tau < seg.duration_s
+            if seg.profile == "min_jerk":
+                pos[mask] = p0 + d * (10 * s**3 - 15 * s**4 + 6 * s**5)
+                vel[mask] = np.where(inside, d * (30 * s**2 - 60 * s**3 + 30 * s**4) / seg.duration_s, 0.0)
+            else:
+                pos[mask] = p0 + d * 0.5 * (1 - np.cos(np.pi * s))
+                vel[mask] = np.where(inside, d * 0.5 * np.pi * np.sin(np.pi * s) / seg.duration_s, 0.0)
+            end_value = seg.to_deg
+        else:
+            w = 2 * math.pi * seg.sine_frequency_hz
+            ph = math.radians(seg.phase_deg)
+            pos[mask] = seg.offset_deg + seg.sine_amplitude_deg * np.sin(w * tau + ph)
+            vel[mask] = seg.sine_amplitude_deg * w * np.cos(w * tau + ph)
+            end_t_local = dur if dur is not None else 0.0
+            end_value = seg.offset_deg + seg.sine_amplitude_deg * math.sin(w * end_t_local + ph)
+        assigned |= mask
+        prev_end = float(end_value)
+        start_t = end_t
+        if math.isinf(start_t):
+            break
+    return pos, vel
+
+
+def reference_arrays(
+    scenario: Scenario, cycles: int | None = None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(t_s, position_deg[N, 2], velocity_deg_s[N, 2])`` for every cycle of the run."""
+    n = scenario.cycles if cycles is None else cycles
+    t = np.arange(n + 1, dtype=np.float64) * (scenario.period_us * 1e-6)
+    pos = np.empty((n + 1, 2))
+    vel = np.empty((n + 1, 2))
+    for j, joint in enumerate(JOINTS):
+        pos[:, j], vel[:, j] = sample_reference(
+            getattr(scenario.reference, joint), t, _initial_of(scenario.plant, joint)
+        )
+    return t, pos, vel
+
+
+def initial_joint_deg(scenario: Scenario) -> tuple[float, float]:
+    """Where the plant starts: ``plant.initial`` if given, else the references at t = 0."""
+    _, pos, _ = reference_arrays(scenario, cycles=0)
+    out = []
+    for j, joint in enumerate(JOINTS):
+        given = _initial_of(scenario.plant, joint)
+        out.append(float(given) if given is not None else float(pos[0, j]))
+    return out[0], out[1]
+
+
+# -- loading --------------------------------------------------------------------------
+
+
+def _set_path(doc: dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node: Any = doc
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        key: str | int = int(part) if part.lstrip("-").isdigit() and isinstance(node, list) else part
+        if isinstance(node, list):
+            if not isinstance(key, int) or not -len(node) <= key < len(node):
+                raise ScenarioError(f"--set {dotted}: {part!r} is not an index of the list")
+            if last:
+                node[key] = value
+            else:
+                node = node[key]
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioError(f"--set {dotted}: {'.'.join(parts[:i])} is not a mapping")
+        if last:
+            node[key] = value
+        else:
+            if node.get(key) is None:
+                node[key] = {}
+            node = node[key]
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise ScenarioError(f"--set {text!r}: expected KEY.PATH=VALUE")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    if not key or any(not p for p in key.split(".")):
+        raise ScenarioError(f"--set {text!r}: empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        raise ScenarioError(f"--set {key}: value {raw!r} is not valid YAML") from None
+    return key, value
+
+
+def _format_loc(loc: tuple[Any, ...]) -> KeyPath:
+    """Drop pydantic's union tags and wrapper names from an error location."""
+    return tuple(p for p in loc if not (isinstance(p, str) and (p in SEGMENT_TAGS or "[" in p)))
+
+
+def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) -> list[str]:
+    lines: list[str] = []
+    for err in exc.errors():
+        ctx_err = err.get("ctx", {}).get("error")
+        if isinstance(ctx_err, _CrossCheckError):
+            for path, msg in ctx_err.problems:
+                lines.append(_line(located, path, msg, overridden))
+            continue
+        path = _format_loc(tuple(err["loc"]))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        if err["type"] == "missing":
+            msg = "required key is missing"
+        lines.append(_line(located, path, msg, overridden))
+    return list(dict.fromkeys(lines))
+
+
+def _line(located: Located, path: KeyPath, msg: str, overridden: dict[str, str]) -> str:
+    dotted = ".".join(map(str, path)) or "<top level>"
+    for key, text in overridden.items():
+        if dotted == key or dotted.startswith(key + "."):
+            return f"--set {text}: {dotted}: {msg}"
+    line = located.line_of(path)
+    where = f"{located.source}:{line}" if line is not None else located.source
+    return f"{where}: {dotted}: {msg}"
+
+
+def load_located(located: Located, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    data = located.data
+    if data is None:
+        raise ScenarioError(f"{located.source}: the file is empty")
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{located.source}:1: a scenario is a mapping of keys, "
+                            f"not a {type(data).__name__}")
+    overridden: dict[str, str] = {}
+    for text in overrides:
+        key, value = parse_override(text)
+        _set_path(data, key, value)
+        overridden[key] = text
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError("\n".join(_errors(exc, located, overridden))) from None
+
+
+def load_scenario(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Load and validate a scenario file; raises ``ScenarioError`` with file:line: key: msg."""
+    try:
+        located = load_file(path)
+    except YamlSourceError as exc:
+        raise ScenarioError(str(exc)) from None
+    return load_located(located, overrides)
+
+
+def load_scenario_text(text: str, source: str = "<text>",
+                       overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    try:
+        located = load_text(text, source)
+    except YamlSourceError as exc:
+        raise ScenarioError(str(exc)) from None
+    return load_located(located, overrides)
+
+
+def scenario_paths(paths: list[Path]) -> list[Path]:
+    """Expand directories to the ``*.yaml`` files in them, sorted."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            out += sorted(p.glob("*.yaml")) + sorted(p.glob("*.yml"))
+        else:
+            out.append(p)
+    return out

@@ -1,0 +1,215 @@
+"""Per-cycle traces: a preallocated buffer and its Rerun recording.
+
+The 1 kHz loop writes one row of floats per cycle into a preallocated numpy
+array and nothing else. A writer thread turns finished row ranges into Rerun
+column batches (``send_columns``, about 3.5 µs per cycle instead of ≈45 µs per
+``log`` call; LIBRARY-NOTES.md) and logs events as text. ``set_time`` is
+thread-local, but ``send_columns`` carries its own time columns, so the writer
+thread is safe. The recording is timed on a ``sim_time`` timeline and a
+``cycle`` sequence, and carries a default blueprint of useful panels.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+import rerun.blueprint as rrb
+
+#: Columns of the per-cycle trace, in row order.
+COLUMNS: tuple[str, ...] = (
+    "t_s",
+    "ref_pos1_deg", "ref_pos2_deg", "ref_vel1_deg_s", "ref_vel2_deg_s",
+    "pos1_deg", "pos2_deg", "vel1_deg_s", "vel2_deg_s",
+    "tmeas1_nmm", "tmeas2_nmm", "text1_nmm", "text2_nmm", "td1_nmm", "td2_nmm",
+    "ujoint1_nmm", "ujoint2_nmm", "cmd1_nmm", "cmd2_nmm",
+    "mode1", "mode2",
+    "lateness_us", "ctrl_us", "loop_us", "fresh", "dsp_state",
+)
+COL = {name: i for i, name in enumerate(COLUMNS)}
+
+#: Rerun entity (below the run's root) -> series (name, column).
+SERIES: dict[str, tuple[tuple[str, str], ...]] = {
+    "joints/abduction/position_deg": (("measured", "pos1_deg"), ("reference", "ref_pos1_deg")),
+    "joints/flexion/position_deg": (("measured", "pos2_deg"), ("reference", "ref_pos2_deg")),
+    "torque/abduction_nmm": (
+        ("external", "text1_nmm"), ("desired", "td1_nmm"), ("sensor", "tmeas1_nmm"),
+    ),
+    "torque/flexion_nmm": (
+        ("external", "text2_nmm"), ("desired", "td2_nmm"), ("sensor", "tmeas2_nmm"),
+    ),
+    "actuators/command_nmm": (("actuator1", "cmd1_nmm"), ("actuator2", "cmd2_nmm")),
+    "control/mode": (("abduction", "mode1"), ("flexion", "mode2")),
+    "timing/lateness_us": (("lateness", "lateness_us"),),
+    "timing/compute_us": (("controller", "ctrl_us"), ("loop", "loop_us")),
+}
+EVENTS_ENTITY = "events"
+
+
+class TraceBuffer:
+    """One preallocated row of floats per cycle; NaN where nothing was recorded."""
+
+    def __init__(self, cycles: int) -> None:
+        self.data: npt.NDArray[np.float64] = np.full((cycles, len(COLUMNS)), np.nan)
+        self.rows = 0
+
+    def column(self, name: str) -> npt.NDArray[np.float64]:
+        return self.data[: self.rows, COL[name]]
+
+
+@dataclass(frozen=True)
+class Event:
+    """A run event for the report and the recording's text log."""
+
+    t_s: float
+    cycle: int
+    kind: str
+    text: str
+    level: str = "INFO"
+
+
+def blueprint(roots: list[str]) -> rrb.Blueprint:
+    """Panels: positions, torques, commands and modes, timing, and the event log."""
+    def views(entity: str, name: str) -> list[rrb.TimeSeriesView]:
+        return [rrb.TimeSeriesView(origin=f"/{r}/{entity}" if r else f"/{entity}",
+                                   name=f"{name} {r}".strip()) for r in roots]
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                *views("joints/abduction/position_deg", "abduction position"),
+                *views("joints/flexion/position_deg", "flexion position"),
+                *views("torque/flexion_nmm", "flexion torque"),
+                *views("torque/abduction_nmm", "abduction torque"),
+            ),
+            rrb.Vertical(
+                *views("actuators/command_nmm", "actuator commands"),
+                *views("control/mode", "control mode"),
+                *views("timing", "timing"),
+                rrb.TextLogView(origin="/", name="events"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class RerunTrace:
+    """Streams a ``TraceBuffer`` and events to a Rerun recording from a writer thread."""
+
+    def __init__(
+        self,
+        path: Path | None,
+        *,
+        root: str = "",
+        roots: list[str] | None = None,
+        spawn: bool = False,
+        connect: str | None = None,
+        recording_id: str | None = None,
+        flush_rows: int = 100,
+    ) -> None:
+        self.path = path
+        self.root = root.strip("/")
+        self.rec = rr.RecordingStream("hil_bench", recording_id=recording_id)
+        sinks: list[rr.FileSink | rr.GrpcSink] = []
+        if path is not None:
+            sinks.append(rr.FileSink(str(path)))
+        if spawn:
+            rr.spawn(port=9876, connect=False, hide_welcome_screen=True)
+            sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
+        if connect:
+            sinks.append(rr.GrpcSink(connect))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint(roots or [self.root]))
+        self.flush_rows = flush_rows
+        self._queue: queue.SimpleQueue[tuple[str, object] | None] = queue.SimpleQueue()
+        self._flushed = 0
+        self.error: BaseException | None = None
+        self._static_logged: set[str] = set()
+        self._thread = threading.Thread(target=self._main, name="rerun-writer", daemon=True)
+        self._thread.start()
+
+    def _entity(self, name: str, root: str | None = None) -> str:
+        r = self.root if root is None else root.strip("/")
+        return f"/{r}/{name}" if r else f"/{name}"
+
+    # -- called from the loop (cheap) ---------------------------------------------------
+    def rows_ready(self, buf: TraceBuffer, root: str | None = None) -> None:
+        """Hand rows ``[flushed, buf.rows)`` to the writer when enough have accumulated."""
+        if buf.rows - self._flushed >= self.flush_rows:
+            self._queue.put(("rows", (buf, self._flushed, buf.rows, root)))
+            self._flushed = buf.rows
+
+    def event(self, ev: Event, root: str | None = None) -> None:
+        self._queue.put(("event", (ev, root)))
+
+    # -- writer thread --------------------------------------------------------------------
+    def _main(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                kind, payload = item
+                if kind == "rows":
+                    buf, start, end, root = payload  # type: ignore[misc]
+                    self._send_rows(buf, start, end, root)
+                else:
+                    ev, root = payload  # type: ignore[misc]
+                    self._send_event(ev, root)
+            except BaseException as exc:  # keep the loop alive; the error goes in the report
+                self.error = exc
+
+    def _send_static(self, root: str | None) -> None:
+        key = root if root is not None else self.root
+        if key in self._static_logged:
+            return
+        self._static_logged.add(key)
+        for entity, series in SERIES.items():
+            self.rec.log(self._entity(entity, root), rr.SeriesLines(names=[s for s, _ in series]),
+                         static=True)
+
+    def _send_rows(self, buf: TraceBuffer, start: int, end: int, root: str | None) -> None:
+        if end <= start:
+            return
+        self._send_static(root)
+        block = buf.data[start:end]
+        n = end - start
+        t_ns = np.round(block[:, COL["t_s"]] * 1e9).astype(np.int64)
+        indexes = [
+            rr.TimeColumn("sim_time", duration=t_ns.astype("timedelta64[ns]")),
+            rr.TimeColumn("cycle", sequence=np.arange(start, end, dtype=np.int64)),
+        ]
+        for entity, series in SERIES.items():
+            cols = [COL[c] for _, c in series]
+            values = np.ascontiguousarray(block[:, cols]).reshape(-1)
+            self.rec.send_columns(
+                self._entity(entity, root),
+                indexes=indexes,
+                columns=rr.Scalars.columns(scalars=values).partition([len(cols)] * n),
+            )
+
+    def _send_event(self, ev: Event, root: str | None) -> None:
+        self.rec.set_time("sim_time", duration=np.timedelta64(round(ev.t_s * 1e9), "ns"))
+        self.rec.set_time("cycle", sequence=ev.cycle)
+        self.rec.log(self._entity(f"{EVENTS_ENTITY}/{ev.kind}", root),
+                     rr.TextLog(ev.text, level=ev.level))
+
+    # -- end ---------------------------------------------------------------------------------
+    def finish(self, buf: TraceBuffer, root: str | None = None) -> None:
+        """Send the rows not yet sent (for this buffer)."""
+        if buf.rows > self._flushed:
+            self._queue.put(("rows", (buf, self._flushed, buf.rows, root)))
+        self._flushed = 0
+
+    def close(self) -> None:
+        """Drain the writer, write the footer. Safe to call twice."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+            self.rec.flush()
+            self.rec.disconnect()
