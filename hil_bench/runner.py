@@ -320,7 +320,10 @@ class Runner:
             if failure:
                 raise _Abort(failure)
             if stalls and any(a <= k < b for a, b in stalls):
+                # The command task is frozen; frames still arrive and are time-stamped,
+                # as a CAN controller's hardware timestamps would be.
                 peer.pump()
+                self._drain(bus)
                 data[k, COL["t_s"]] = tt[k]
                 buf.rows = k + 1
                 if k == 0 or not any(a <= k - 1 < b for a, b in stalls):

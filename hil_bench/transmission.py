@@ -28,9 +28,9 @@ Pair = tuple[float, float]
 
 #: theta_actuator = A @ theta_joint (DESIGN.md §2).
 A: npt.NDArray[np.float64] = np.array([[1.0, -1.0], [1.0, 1.0]])
-A_INV: npt.NDArray[np.float64] = np.linalg.inv(A)
+A_INV: npt.NDArray[np.float64] = np.linalg.inv(A).astype(np.float64)
 A_T: npt.NDArray[np.float64] = A.T.copy()
-A_INV_T: npt.NDArray[np.float64] = np.linalg.inv(A).T.copy()
+A_INV_T: npt.NDArray[np.float64] = np.linalg.inv(A).T.astype(np.float64)
 
 _a11, _a12, _a21, _a22 = (float(x) for x in A.ravel())
 _i11, _i12, _i21, _i22 = (float(x) for x in A_INV.ravel())
