@@ -41,38 +41,87 @@ log = logging.getLogger("firmware_emulator")
 @click.option("--interface", default="virtual", show_default=True, help="python-can interface.")
 @click.option("--channel", default="hil-bench", show_default=True, help="python-can channel.")
 @click.option("--bitrate", type=int, default=None, help="Bit rate, for interfaces that set one.")
-@click.option("--bus-arg", "bus_args", multiple=True, metavar="KEY=VALUE",
-              help="Extra interface option, repeatable.")
-@click.option("--bus-from-config", is_flag=True,
-              help="Let python-can's config files / CAN_* variables fill in the bus.")
-@click.option("--plant", "plant_file", type=click.Path(path_type=Path), default=None,
-              help="YAML file of plant parameters (see firmware_emulator/params.py).")
-@click.option("--mode", type=click.Choice(["lockstep", "realtime"]), default="realtime",
-              show_default=True, help="Plant time: one period per command, or the wall clock.")
+@click.option(
+    "--bus-arg",
+    "bus_args",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Extra interface option, repeatable.",
+)
+@click.option(
+    "--bus-from-config",
+    is_flag=True,
+    help="Let python-can's config files / CAN_* variables fill in the bus.",
+)
+@click.option(
+    "--plant",
+    "plant_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="YAML file of plant parameters (see firmware_emulator/params.py).",
+)
+@click.option(
+    "--mode",
+    type=click.Choice(["lockstep", "realtime"]),
+    default="realtime",
+    show_default=True,
+    help="Plant time: one period per command, or the wall clock.",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Sensor noise seed.")
 @click.option("--watchdog-ms", type=float, default=None, help="Command watchdog (default 10 ms).")
-@click.option("--period-us", type=int, default=1000, show_default=True,
-              help="Plant time per command in lock-step.")
-@click.option("--initial", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
-              metavar="ABD FLEX", help="Initial joint angles in degrees.")
-@click.option("--log-level", default="INFO", show_default=True,
-              type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]))
+@click.option(
+    "--period-us",
+    type=int,
+    default=1000,
+    show_default=True,
+    help="Plant time per command in lock-step.",
+)
+@click.option(
+    "--initial",
+    nargs=2,
+    type=float,
+    default=(0.0, 0.0),
+    show_default=True,
+    metavar="ABD FLEX",
+    help="Initial joint angles in degrees.",
+)
+@click.option(
+    "--log-level",
+    default="INFO",
+    show_default=True,
+    type=click.Choice(["DEBUG", "INFO", "WARNING", "ERROR"]),
+)
 def main(
-    interface: str, channel: str, bitrate: int | None, bus_args: tuple[str, ...],
-    bus_from_config: bool, plant_file: Path | None, mode: str, seed: int,
-    watchdog_ms: float | None, period_us: int, initial: tuple[float, float], log_level: str,
+    interface: str,
+    channel: str,
+    bitrate: int | None,
+    bus_args: tuple[str, ...],
+    bus_from_config: bool,
+    plant_file: Path | None,
+    mode: str,
+    seed: int,
+    watchdog_ms: float | None,
+    period_us: int,
+    initial: tuple[float, float],
+    log_level: str,
 ) -> None:
     """Emulate the finger's DSP: answer actuator commands with encoder and torque frames."""
-    logging.basicConfig(level=log_level, format="%(asctime)s firmware-emulator %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(
+        level=log_level, format="%(asctime)s firmware-emulator %(message)s", stream=sys.stderr
+    )
     try:
         params = load_plant_params_file(plant_file) if plant_file else PlantParams()
         cfg_kwargs: dict[str, float] = {"period_us": period_us}
         if watchdog_ms is not None:
             cfg_kwargs["watchdog_ms"] = watchdog_ms
         config = DspConfig(**cfg_kwargs)
-        spec = BusSpec(interface, channel, bitrate, dict(parse_bus_arg(a) for a in bus_args),
-                       from_config=bus_from_config)
+        spec = BusSpec(
+            interface,
+            channel,
+            bitrate,
+            dict(parse_bus_arg(a) for a in bus_args),
+            from_config=bus_from_config,
+        )
         bus = open_bus(spec)
     except (PlantParamsError, BusError) as exc:
         raise click.ClickException(str(exc)) from None
@@ -88,16 +137,27 @@ def main(
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     clock = MonotonicClock(spin_ns=0)
-    dsp = Dsp(params, config, seed=seed, mode="lockstep" if mode == "lockstep" else "realtime",
-              now_ns=clock.now_ns(), initial_joint_deg=initial)
+    dsp = Dsp(
+        params,
+        config,
+        seed=seed,
+        mode="lockstep" if mode == "lockstep" else "realtime",
+        now_ns=clock.now_ns(),
+        initial_joint_deg=initial,
+    )
     node = EmulatorNode(bus, dsp, clock)
     log.info("on %s, mode %s, watchdog %.1f ms", spec.describe(), mode, config.watchdog_ms)
     try:
         node.run(stop)
     finally:
         node._log_events()
-        log.info("stopped: %d frames in, %d out, %d rejected, state %s",
-                 node.frames_in, node.frames_out, dsp.counters.rejected, dsp.state.name)
+        log.info(
+            "stopped: %d frames in, %d out, %d rejected, state %s",
+            node.frames_in,
+            node.frames_out,
+            dsp.counters.rejected,
+            dsp.state.name,
+        )
         bus.shutdown()
 
 

@@ -58,7 +58,11 @@ class DspConfig(Declared):
     """Firmware settings of the emulated DSP."""
 
     watchdog_ms: float = param(
-        10.0, unit="ms", gt=0, le=10_000, doc="No valid command for this long while ENABLED -> FAULT"
+        10.0,
+        unit="ms",
+        gt=0,
+        le=10_000,
+        doc="No valid command for this long while ENABLED -> FAULT",
     )
     heartbeat_ms: float = param(10.0, unit="ms", gt=0, le=1000, doc="DSP_STATUS period (DBC)")
     boot_ms: float = param(20.0, unit="ms", ge=0, le=10_000, doc="Self-test time in BOOT")
@@ -152,7 +156,9 @@ class Dsp:
     def _set_state(self, new: DspState, now_ns: int, out: list[can.Message], why: str) -> None:
         if new is self.state:
             return
-        self.events.append(DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->{new.name}: {why}"))
+        self.events.append(
+            DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->{new.name}: {why}")
+        )
         self.state = new
         if new is not DspState.ENABLED:
             self._command = (0.0, 0.0)

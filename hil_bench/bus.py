@@ -89,7 +89,9 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
                 "multicast on a network with other interfaces "
                 f"({', '.join(network_interfaces()) or 'unknown'})"
             )
-        channel = spec.channel if spec.channel and spec.channel[0].isdigit() else UDP_MULTICAST_GROUP
+        channel = (
+            spec.channel if spec.channel and spec.channel[0].isdigit() else UDP_MULTICAST_GROUP
+        )
         kwargs.setdefault("fd", False)
     else:
         channel = spec.channel

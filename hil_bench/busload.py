@@ -50,7 +50,10 @@ class BusLoad:
 
 
 def cyclic_bus_load(
-    *, period_us: int = 1000, bitrate: int = 1_000_000, contract_: Contract | None = None,
+    *,
+    period_us: int = 1000,
+    bitrate: int = 1_000_000,
+    contract_: Contract | None = None,
     stuffed: bool = True,
 ) -> BusLoad:
     """Worst-case load of every periodic message.
@@ -65,5 +68,7 @@ def cyclic_bus_load(
             continue
         cycle_ms = period_us / 1000.0 if m.cycle_time == 1 else float(m.cycle_time)
         bits = frame_bits(m.length, stuffed=stuffed)
-        rows.append(MessageLoad(m.name, m.frame_id, m.length, cycle_ms, bits, bits * 1000.0 / cycle_ms))
+        rows.append(
+            MessageLoad(m.name, m.frame_id, m.length, cycle_ms, bits, bits * 1000.0 / cycle_ms)
+        )
     return BusLoad(bitrate, period_us, tuple(rows))

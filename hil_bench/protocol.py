@@ -6,8 +6,11 @@ them (as it would be between a host PC and real firmware).
 
 E2E protection follows AUTOSAR profile 2 (CRC in byte 0, alive counter in the
 low nibble of byte 1, CRC-8 0x2F over bytes 1.. plus a data-ID byte chosen by
-the counter); the CRC comes from ``cantools.autosar.end_to_end`` and the data ID
-of each message from the DBC attribute ``E2EDataId``. A ``Sender`` owns the
+the counter); the data ID of each message comes from the DBC attribute
+``E2EDataId``. The CRC is anycrc's C implementation of CRC8-AUTOSAR (0.3 µs a
+frame; ``cantools.autosar.end_to_end.compute_profile2_crc`` computes the same
+value in 6.5 µs, and the tests check the two agree), because six CRCs per
+1 ms cycle with the cantools helper cost a third of the lock-step budget. A ``Sender`` owns the
 transmit counters; a ``Receiver`` owns the receive counters and classifies every
 frame. Neither ever raises on bad input: a bad frame is a status, not an
 exception, so garbage on the bus cannot crash either side.
@@ -21,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
+import anycrc
 import can
 import cantools
-from cantools.autosar.end_to_end import compute_profile2_crc
 
 Pair = tuple[float, float]
 
@@ -139,7 +142,13 @@ class DspControl:
 
 
 Frame = ActuatorCommand | Encoders | JointTorques | DspStatus | DspControl
-FRAME_TYPES: tuple[type[Frame], ...] = (ActuatorCommand, Encoders, JointTorques, DspStatus, DspControl)
+FRAME_TYPES: tuple[type[Frame], ...] = (
+    ActuatorCommand,
+    Encoders,
+    JointTorques,
+    DspStatus,
+    DspControl,
+)
 
 
 class Check(enum.Enum):
@@ -171,7 +180,10 @@ class Contract:
 
     def __init__(self, path: Path | str = DBC_PATH) -> None:
         self.path = Path(path)
-        self.db = cantools.database.load_file(str(self.path), strict=True)
+        db = cantools.database.load_file(str(self.path), strict=True)
+        if not isinstance(db, cantools.database.can.Database):
+            raise ValueError(f"{self.path}: not a CAN database")
+        self.db: cantools.database.can.Database = db
         self.by_name = {m.name: m for m in self.db.messages}
         self.by_id = {m.frame_id: m for m in self.db.messages}
         self.data_id: dict[int, int] = {}
@@ -191,9 +203,12 @@ class Contract:
         return {m.frame_id for m in self.db.messages if node in m.senders}
 
     def crc(self, frame_id: int, payload: bytes | bytearray, counter: int) -> int:
-        return int(compute_profile2_crc(payload, (self.data_id[frame_id] + counter) & 0xFF))
+        """Profile 2 CRC: over bytes 1.. and the data ID chosen by ``counter``."""
+        data_id = (self.data_id[frame_id] + counter) & 0xFF
+        return int(_CRC8_AUTOSAR.calc(bytes(payload[1:]) + bytes((data_id,))))
 
 
+_CRC8_AUTOSAR = anycrc.Model("CRC8-AUTOSAR")
 _CONTRACT: Contract | None = None
 
 
@@ -316,9 +331,7 @@ class Sender:
         signals["E2E_Counter"] = counter
         payload = bytearray(message.encode(signals, scaling=True, strict=False))
         payload[0] = self.contract.crc(fid, payload, counter)
-        return can.Message(
-            arbitration_id=fid, data=payload, is_extended_id=False, is_fd=False
-        )
+        return can.Message(arbitration_id=fid, data=payload, is_extended_id=False, is_fd=False)
 
 
 class Receiver:
@@ -361,8 +374,9 @@ class Receiver:
         else:
             self._last.pop(self.contract.frame_id(frame_type), None)
 
-    def _result(self, check: Check, msg: can.Message, frame: Frame | None = None, lost: int = 0
-                ) -> Received:
+    def _result(
+        self, check: Check, msg: can.Message, frame: Frame | None = None, lost: int = 0
+    ) -> Received:
         self.counts[check] += 1
         return Received(check, msg.arbitration_id, frame, lost, msg.timestamp)
 
@@ -392,7 +406,7 @@ class Receiver:
             lost = gap - 1
         try:
             values = message.decode(bytes(data), decode_choices=False, scaling=True)
-            frame = self._decoders[fid](values, counter)
+            frame = self._decoders[fid](values, counter)  # type: ignore[arg-type]
         except Exception:  # a CRC-valid frame that still does not decode: reject, count
             return self._result(Check.BAD_FRAME, msg)
         return self._result(Check.OK, msg, frame, lost)

@@ -58,17 +58,25 @@ def verdict(report: dict[str, Any]) -> str:
 
 def summary(report: dict[str, Any], run_dir: Path | None = None) -> str:
     """A table of checks and metrics for the terminal."""
-    lines = [f"{report['scenario']}  [{report['controller']}, {report['mode']}, seed "
-             f"{report['seed']}]  ->  {verdict(report)}"]
+    lines = [
+        f"{report['scenario']}  [{report['controller']}, {report['mode']}, seed "
+        f"{report['seed']}]  ->  {verdict(report)}"
+    ]
     if report.get("abort_reason"):
         lines.append(f"  aborted: {report['abort_reason']}")
     if report.get("stop_reason") and report["stop_reason"] != "end of scenario":
         lines.append(f"  stopped: {report['stop_reason']}")
     if report.get("shortened"):
         lines.append("  shortened run: expectations reported, not judged")
-    rows = [(c["name"], _fmt(c["value"]), _fmt(c["limit"]),
-             ("ok" if c["passed"] else "FAIL") if c.get("judged", True) else "n/j")
-            for c in report["checks"]]
+    rows = [
+        (
+            c["name"],
+            _fmt(c["value"]),
+            _fmt(c["limit"]),
+            ("ok" if c["passed"] else "FAIL") if c.get("judged", True) else "n/j",
+        )
+        for c in report["checks"]
+    ]
     if rows:
         w = [max(len(r[i]) for r in [("check", "value", "limit", ""), *rows]) for i in range(4)]
         lines.append(f"  {'check':<{w[0]}}  {'value':>{w[1]}}  {'limit':>{w[2]}}  verdict")
@@ -82,16 +90,20 @@ def summary(report: dict[str, Any], run_dir: Path | None = None) -> str:
     ref = ((t.get("reference") or {}).get("lateness_us")) or {}
     timing = f"  timing: {t['cycles']} cycles, controller p99 {_fmt(comp.get('p99'))} us"
     if lat:
-        timing += (f", lateness p99 {_fmt(lat.get('p99'))} us (bare sleep loop "
-                   f"{_fmt(ref.get('p99'))}), max {_fmt(lat.get('max'))} us "
-                   f"({_fmt(ref.get('max'))}), missed {t.get('missed_deadlines')}")
+        timing += (
+            f", lateness p99 {_fmt(lat.get('p99'))} us (bare sleep loop "
+            f"{_fmt(ref.get('p99'))}), max {_fmt(lat.get('max'))} us "
+            f"({_fmt(ref.get('max'))}), missed {t.get('missed_deadlines')}"
+        )
     if t.get("realtime_factor"):
         timing += f", {t['realtime_factor']}x real time"
     lines.append(timing)
     f = report["frames"]
-    lines.append(f"  frames: sent {f['sent']}, received {f['received']}, rejected {f['rejected']}, "
-                 f"missing {f['missing']}; DSP {report['stop'].get('dsp_state')}, motors "
-                 f"{'off' if report['stop'].get('motors_disabled') else 'NOT confirmed off'}")
+    lines.append(
+        f"  frames: sent {f['sent']}, received {f['received']}, rejected {f['rejected']}, "
+        f"missing {f['missing']}; DSP {report['stop'].get('dsp_state')}, motors "
+        f"{'off' if report['stop'].get('motors_disabled') else 'NOT confirmed off'}"
+    )
     if run_dir is not None:
         lines.append(f"  report: {run_dir / 'report.json'}")
         if report.get("recording"):
@@ -104,9 +116,13 @@ def junit_xml(reports: list[tuple[dict[str, Any], Path | None]]) -> bytes:
     suite = ET.Element("testsuite", name="hil-bench", tests=str(len(reports)))
     failures = errors = 0
     for report, run_dir in reports:
-        case = ET.SubElement(suite, "testcase", classname="hil_bench.scenario",
-                             name=report["scenario"],
-                             time=str((report.get("timing") or {}).get("wall_s", 0)))
+        case = ET.SubElement(
+            suite,
+            "testcase",
+            classname="hil_bench.scenario",
+            name=report["scenario"],
+            time=str((report.get("timing") or {}).get("wall_s", 0)),
+        )
         if report.get("aborted"):
             errors += 1
             el = ET.SubElement(case, "error", message=str(report.get("abort_reason")))
@@ -114,8 +130,9 @@ def junit_xml(reports: list[tuple[dict[str, Any], Path | None]]) -> bytes:
         elif not report["passed"]:
             failures += 1
             bad = [c for c in report["checks"] if c.get("judged", True) and not c["passed"]]
-            msg = "; ".join(f"{c['name']} = {_fmt(c['value'])} (limit {_fmt(c['limit'])})"
-                            for c in bad)
+            msg = "; ".join(
+                f"{c['name']} = {_fmt(c['value'])} (limit {_fmt(c['limit'])})" for c in bad
+            )
             el = ET.SubElement(case, "failure", message=msg)
             el.text = summary(report, run_dir)
         out = ET.SubElement(case, "system-out")

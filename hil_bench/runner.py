@@ -172,8 +172,11 @@ class Runner:
     def _on_status(self, st: DspStatus) -> None:
         self.status_count += 1
         if st.state is not self.dsp_state:
-            self._event("dsp_state", f"DSP {self.dsp_state.name if self.dsp_state else '?'} -> "
-                        f"{st.state.name}", "INFO" if st.state is not DspState.FAULT else "ERROR")
+            self._event(
+                "dsp_state",
+                f"DSP {self.dsp_state.name if self.dsp_state else '?'} -> {st.state.name}",
+                "INFO" if st.state is not DspState.FAULT else "ERROR",
+            )
         self.dsp_state = st.state
         self.dsp_faults = st.faults
         self.dsp_rejected = st.rejected_frames
@@ -207,8 +210,9 @@ class Runner:
             self.trace.event(ev, self.opt.root or None)
 
     # -- waiting -------------------------------------------------------------------------
-    def _wait(self, bus: can.BusABC, peer: Peer, done: Callable[[], bool], timeout_ms: float
-              ) -> bool:
+    def _wait(
+        self, bus: can.BusABC, peer: Peer, done: Callable[[], bool], timeout_ms: float
+    ) -> bool:
         clock = self.clock
         deadline = clock.now_ns() + int(timeout_ms * 1e6)
         while True:
@@ -227,8 +231,12 @@ class Runner:
 
     def _start(self, bus: can.BusABC, peer: Peer) -> None:
         timeout = self.sc.host.enable_timeout_ms
-        if not self._wait(bus, peer, lambda: self.dsp_state is not None
-                          and self.dsp_state is not DspState.BOOT, timeout):
+        if not self._wait(
+            bus,
+            peer,
+            lambda: self.dsp_state is not None and self.dsp_state is not DspState.BOOT,
+            timeout,
+        ):
             raise SetupError(
                 f"no DSP answered on bus {self.bus_name} within {timeout:g} ms "
                 f"(no status frame{' after boot' if self.dsp_state is DspState.BOOT else ''})"
@@ -248,8 +256,10 @@ class Runner:
         self._send(bus, self.sender.encode(DspControl(DspRequest.ENABLE)))
         self.last_cmd_ns = self.clock.now_ns()
         if not self._wait(bus, peer, lambda: self.dsp_state is DspState.ENABLED, timeout):
-            raise SetupError(f"DSP on {self.bus_name} did not enable within {timeout:g} ms "
-                             f"(state {self.dsp_state.name if self.dsp_state else '?'})")
+            raise SetupError(
+                f"DSP on {self.bus_name} did not enable within {timeout:g} ms "
+                f"(state {self.dsp_state.name if self.dsp_state else '?'})"
+            )
         self._event("enable", "DSP enabled")
 
     def _stop(self, bus: can.BusABC | None, peer: Peer | None) -> None:
@@ -259,8 +269,12 @@ class Runner:
                 if self.dsp_state is DspState.ENABLED or self.dsp_state is None:
                     self._send(bus, self.sender.encode(DspControl(DspRequest.DISABLE)))
                     info["disable_sent"] = True
-                    self._wait(bus, peer, lambda: self.dsp_state is not DspState.ENABLED,
-                               self.sc.host.stop_timeout_ms)
+                    self._wait(
+                        bus,
+                        peer,
+                        lambda: self.dsp_state is not DspState.ENABLED,
+                        self.sc.host.stop_timeout_ms,
+                    )
                 else:
                     self._wait(bus, peer, lambda: True, 0)
             except Exception as exc:  # stopping must not raise; say what happened instead
@@ -268,9 +282,12 @@ class Runner:
         info["dsp_state"] = self.dsp_state.name if self.dsp_state else None
         info["motors_disabled"] = self.dsp_state in (DspState.READY, DspState.FAULT, DspState.BOOT)
         self.stop_info = info
-        self._event("disable", f"stop: DSP {info['dsp_state']}, motors "
-                    f"{'off' if info['motors_disabled'] else 'NOT confirmed off'}",
-                    "INFO" if info["motors_disabled"] else "ERROR")
+        self._event(
+            "disable",
+            f"stop: DSP {info['dsp_state']}, motors "
+            f"{'off' if info['motors_disabled'] else 'NOT confirmed off'}",
+            "INFO" if info["motors_disabled"] else "ERROR",
+        )
 
     # -- the loop ------------------------------------------------------------------------
     def _stall_cycles(self) -> list[tuple[int, int]]:
@@ -346,8 +363,10 @@ class Runner:
                 self.missing += 1
                 consecutive_missing += 1
                 if consecutive_missing > max_missing:
-                    raise _Abort(f"no sensor data for {consecutive_missing} consecutive cycles "
-                                 f"on {self.bus_name}")
+                    raise _Abort(
+                        f"no sensor data for {consecutive_missing} consecutive cycles "
+                        f"on {self.bus_name}"
+                    )
             meas = self.meas
             assert meas is not None
             ref = Reference(tt[k], (rp[k][0], rp[k][1]), (rv[k][0], rv[k][1]))
@@ -375,20 +394,40 @@ class Runner:
                     self.rtt_us.append((self.meas_rx_ns - sent_ns) / 1000.0)
             for ev in cevents:
                 self.ctrl_events.append((k, ev))
-                self._event(ev.kind, f"{ev.kind} {ev.dof}: {ev.from_mode} -> {ev.to_mode} at "
-                            f"{ev.torque_nmm:.1f} N·mm {ev.detail}".rstrip(),
-                            "WARN" if ev.kind == "contact_loss" else "INFO")
+                self._event(
+                    ev.kind,
+                    f"{ev.kind} {ev.dof}: {ev.from_mode} -> {ev.to_mode} at "
+                    f"{ev.torque_nmm:.1f} N·mm {ev.detail}".rstrip(),
+                    "WARN" if ev.kind == "contact_loss" else "INFO",
+                )
             w1 = stopwatch()
             data[k] = (
-                tt[k], rp[k][0], rp[k][1], rv[k][0], rv[k][1],
-                meas.joint_deg[0], meas.joint_deg[1], out.velocity_deg_s[0], out.velocity_deg_s[1],
-                meas.joint_torque_nmm[0], meas.joint_torque_nmm[1],
-                out.torque_external_nmm[0], out.torque_external_nmm[1],
-                out.torque_desired_nmm[0], out.torque_desired_nmm[1],
-                out.joint_nmm[0], out.joint_nmm[1], out.actuator_nmm[0], out.actuator_nmm[1],
-                float(modes[0]), float(modes[1]),
-                (woke - deadline) / 1000.0, (c1 - c0) / 1000.0, (w1 - w0) / 1000.0,
-                1.0 if fresh else 0.0, float(self.dsp_state if self.dsp_state is not None else -1),
+                tt[k],
+                rp[k][0],
+                rp[k][1],
+                rv[k][0],
+                rv[k][1],
+                meas.joint_deg[0],
+                meas.joint_deg[1],
+                out.velocity_deg_s[0],
+                out.velocity_deg_s[1],
+                meas.joint_torque_nmm[0],
+                meas.joint_torque_nmm[1],
+                out.torque_external_nmm[0],
+                out.torque_external_nmm[1],
+                out.torque_desired_nmm[0],
+                out.torque_desired_nmm[1],
+                out.joint_nmm[0],
+                out.joint_nmm[1],
+                out.actuator_nmm[0],
+                out.actuator_nmm[1],
+                float(modes[0]),
+                float(modes[1]),
+                (woke - deadline) / 1000.0,
+                (c1 - c0) / 1000.0,
+                (w1 - w0) / 1000.0,
+                1.0 if fresh else 0.0,
+                float(self.dsp_state if self.dsp_state is not None else -1),
             )
             buf.rows = k + 1
             if trace is not None:
@@ -427,9 +466,17 @@ class Runner:
             run_dir.mkdir(parents=True, exist_ok=True)
         self.trace = opt.trace
         own_trace = False
-        if self.trace is None and opt.recording and (run_dir is not None or opt.spawn or opt.connect):
-            self.trace = RerunTrace(run_dir / "trace.rrd" if run_dir else None,
-                                    root=opt.root, spawn=opt.spawn, connect=opt.connect)
+        if (
+            self.trace is None
+            and opt.recording
+            and (run_dir is not None or opt.spawn or opt.connect)
+        ):
+            self.trace = RerunTrace(
+                run_dir / "trace.rrd" if run_dir else None,
+                root=opt.root,
+                spawn=opt.spawn,
+                connect=opt.connect,
+            )
             own_trace = True
         reference: dict[str, Any] | None = None
         if not self.lockstep and opt.measure_floor:
@@ -450,8 +497,11 @@ class Runner:
                 self._loop(bus, peer)
             except _Abort as exc:
                 abort = exc
-                self._event("abort" if not exc.expected else "stop", exc.reason,
-                            "INFO" if exc.expected else "ERROR")
+                self._event(
+                    "abort" if not exc.expected else "stop",
+                    exc.reason,
+                    "INFO" if exc.expected else "ERROR",
+                )
             except SetupError as exc:
                 setup_error = exc
             except Exception as exc:  # a bug must still leave the hand safe and the data saved
@@ -474,8 +524,9 @@ class Runner:
             write_report(run_dir, report)
         return RunResult(report, self.buf, self.events, run_dir)
 
-    def _close(self, bus: can.BusABC | None, peer: Peer | None, own_trace: bool,
-               old_handler: Any) -> None:
+    def _close(
+        self, bus: can.BusABC | None, peer: Peer | None, own_trace: bool, old_handler: Any
+    ) -> None:
         if self.trace is not None:
             self.trace.finish(self.buf, self.opt.root or None)
             if own_trace:
@@ -492,25 +543,48 @@ class Runner:
         self.opt.stop.set()
 
     # -- report --------------------------------------------------------------------------
-    def _report(self, abort: _Abort | None, error: str | None, reference: dict[str, Any] | None,
-                wall_s: float) -> dict[str, Any]:
+    def _report(
+        self,
+        abort: _Abort | None,
+        error: str | None,
+        reference: dict[str, Any] | None,
+        wall_s: float,
+    ) -> dict[str, Any]:
         sc, buf = self.sc, self.buf
         contact = sc.controller.contact
         sw_expect = sc.expect.switch
         band = sw_expect.settle_band_pct if sw_expect else 5.0
-        sm = switch_metrics(buf, self.ctrl_events, target_nmm=contact.target_nmm,
-                            band_pct=band, torque_dof=contact.torque_dof)
-        switch_cycle = next((k for k, e in self.ctrl_events
-                             if e.kind == "switch" and e.to_mode == "torque"), None)
-        loss_cycle = next((k for k, e in self.ctrl_events
-                           if e.kind == "contact_loss" and switch_cycle is not None
-                           and k > switch_cycle), None)
-        metrics = tracking_metrics(buf, target_nmm=contact.target_nmm, switch_cycle=switch_cycle,
-                                   end_cycle=loss_cycle,
-                                   window_after_switch_s=sc.host.torque_window_after_switch_s,
-                                   period_s=sc.period_us * 1e-6)
-        lat = lateness_summary(buf.column("lateness_us"), sc.period_us) if not self.lockstep else {
-            "lateness_us": None, "missed_deadlines": None, "period_us_measured": None}
+        sm = switch_metrics(
+            buf,
+            self.ctrl_events,
+            target_nmm=contact.target_nmm,
+            band_pct=band,
+            torque_dof=contact.torque_dof,
+        )
+        switch_cycle = next(
+            (k for k, e in self.ctrl_events if e.kind == "switch" and e.to_mode == "torque"), None
+        )
+        loss_cycle = next(
+            (
+                k
+                for k, e in self.ctrl_events
+                if e.kind == "contact_loss" and switch_cycle is not None and k > switch_cycle
+            ),
+            None,
+        )
+        metrics = tracking_metrics(
+            buf,
+            target_nmm=contact.target_nmm,
+            switch_cycle=switch_cycle,
+            end_cycle=loss_cycle,
+            window_after_switch_s=sc.host.torque_window_after_switch_s,
+            period_s=sc.period_us * 1e-6,
+        )
+        lat = (
+            lateness_summary(buf.column("lateness_us"), sc.period_us)
+            if not self.lockstep
+            else {"lateness_us": None, "missed_deadlines": None, "period_us_measured": None}
+        )
         timing: dict[str, Any] = {
             "cycles": buf.rows,
             "period_us": sc.period_us,
@@ -519,10 +593,14 @@ class Runner:
             "round_trip_us": stats_us(np.array(self.rtt_us)) if self.rtt_us else None,
             "compute_us": stats_us(buf.column("ctrl_us")),
             "loop_us": stats_us(buf.column("loop_us")),
-            "dsp_max_cmd_interval_us": max(self.dsp_intervals_us) if self.dsp_intervals_us else None,
+            "dsp_max_cmd_interval_us": max(self.dsp_intervals_us)
+            if self.dsp_intervals_us
+            else None,
             "reference": reference,
             "wall_s": round(wall_s, 3),
-            "realtime_factor": round(buf.rows * sc.period_us * 1e-6 / wall_s, 2) if wall_s else None,
+            "realtime_factor": round(buf.rows * sc.period_us * 1e-6 / wall_s, 2)
+            if wall_s
+            else None,
         }
         judged = not self.shortened
         checks: list[CheckResult] = []
@@ -539,16 +617,39 @@ class Runner:
             ms = None
             if self.fault_rx_ns is not None:
                 ms = round((self.fault_rx_ns - self.last_cmd_ns) / 1e6, 3)
-            checks.append(CheckResult("faults.safe_stop_ms", ms, sc.expect.safe_stop_ms,
-                                      ms is not None and ms <= sc.expect.safe_stop_ms
-                                      and bool(self.stop_info.get("motors_disabled")),
-                                      note="last command sent -> DSP FAULT status received"))
-        checks.append(CheckResult("stop.motors_disabled", self.stop_info.get("motors_disabled"),
-                                  True, bool(self.stop_info.get("motors_disabled"))))
+            checks.append(
+                CheckResult(
+                    "faults.safe_stop_ms",
+                    ms,
+                    sc.expect.safe_stop_ms,
+                    ms is not None
+                    and ms <= sc.expect.safe_stop_ms
+                    and bool(self.stop_info.get("motors_disabled")),
+                    note="last command sent -> DSP FAULT status received",
+                )
+            )
+        checks.append(
+            CheckResult(
+                "stop.motors_disabled",
+                self.stop_info.get("motors_disabled"),
+                True,
+                bool(self.stop_info.get("motors_disabled")),
+            )
+        )
         if self.shortened:
-            checks = [c if c.name.startswith(("faults.unexpected", "stop.")) else
-                      CheckResult(c.name, c.value, c.limit, c.passed, judged=False,
-                                  note="run shortened with --duration") for c in checks]
+            checks = [
+                c
+                if c.name.startswith(("faults.unexpected", "stop."))
+                else CheckResult(
+                    c.name,
+                    c.value,
+                    c.limit,
+                    c.passed,
+                    judged=False,
+                    note="run shortened with --duration",
+                )
+                for c in checks
+            ]
         aborted = (abort is not None and not abort.expected) or error is not None
         passed = not aborted and all(c.passed for c in checks if c.judged)
         return {
@@ -560,8 +661,9 @@ class Runner:
             "passed": passed,
             "aborted": aborted,
             "abort_reason": error or (abort.reason if abort and not abort.expected else None),
-            "stop_reason": abort.reason if abort and abort.expected else (
-                "end of scenario" if not aborted else None),
+            "stop_reason": abort.reason
+            if abort and abort.expected
+            else ("end of scenario" if not aborted else None),
             "shortened": self.shortened,
             "judged": judged,
             "duration_s": round(buf.rows * sc.period_us * 1e-6, 6),
@@ -570,12 +672,19 @@ class Runner:
             "timing": timing,
             "checks": [c.as_dict() for c in checks],
             "faults": [{"name": k, "t_s": round(v, 6)} for k, v in self.faults_seen.items()],
-            "frames": {"sent": self.frames_sent, "received": self.frames_received,
-                       "rejected": self.receiver.rejected, "missing": self.missing,
-                       "dsp_rejected": self.dsp_rejected, "status": self.status_count},
+            "frames": {
+                "sent": self.frames_sent,
+                "received": self.frames_received,
+                "rejected": self.receiver.rejected,
+                "missing": self.missing,
+                "dsp_rejected": self.dsp_rejected,
+                "status": self.status_count,
+            },
             "stop": self.stop_info,
-            "events": [{"t_s": round(e.t_s, 6), "cycle": e.cycle, "kind": e.kind, "text": e.text}
-                       for e in self.events],
+            "events": [
+                {"t_s": round(e.t_s, 6), "cycle": e.cycle, "kind": e.kind, "text": e.text}
+                for e in self.events
+            ],
             "bus": self.bus_name,
             "recording": "trace.rrd" if self.trace is not None and self.opt.out_dir else None,
             "recording_error": repr(self.trace.error) if self.trace and self.trace.error else None,

@@ -108,11 +108,15 @@ Segment = Annotated[
 SEGMENT_TAGS = {"hold", "ramp", "profile", "sine"}
 
 
+def _hold_zero() -> list[Hold | Ramp | Profile | Sine]:
+    return [Hold(hold_deg=0.0)]
+
+
 class ReferenceSpec(Declared):
     """Segments per joint, in degrees, played one after another."""
 
-    abduction: list[Segment] = Field(default_factory=lambda: [Hold(hold_deg=0.0)], min_length=1)
-    flexion: list[Segment] = Field(default_factory=lambda: [Hold(hold_deg=0.0)], min_length=1)
+    abduction: list[Segment] = Field(default_factory=lambda: _hold_zero(), min_length=1)
+    flexion: list[Segment] = Field(default_factory=lambda: _hold_zero(), min_length=1)
 
 
 # -- expectations ---------------------------------------------------------------------
@@ -209,8 +213,10 @@ class Scenario(Declared):
             a, b = sw.time_s
             if not (0 <= a < b <= self.duration_s):
                 problems.append(
-                    (("expect", "switch", "time_s"),
-                     f"impossible switch window [{a}, {b}] for a {self.duration_s} s run")
+                    (
+                        ("expect", "switch", "time_s"),
+                        f"impossible switch window [{a}, {b}] for a {self.duration_s} s run",
+                    )
                 )
         for i, f in enumerate(self.faults):
             start = f.start_s(self.period_us)
@@ -246,19 +252,24 @@ def _check_segments(
             if seg.from_deg is not None:
                 values.append(("from_deg", seg.from_deg))
             elif i == 0 and initial is None:
-                out.append(((*path, "from_deg"),
-                            "the first segment needs from_deg (or set plant.initial)"))
+                out.append(
+                    ((*path, "from_deg"), "the first segment needs from_deg (or set plant.initial)")
+                )
             values.append(("to_deg", seg.to_deg))
         elif isinstance(seg, Sine):
             values.append(("offset_deg", seg.offset_deg + seg.sine_amplitude_deg))
             values.append(("offset_deg", seg.offset_deg - seg.sine_amplitude_deg))
         for key, v in values:
             if not lo <= v <= hi:
-                out.append(((*path, key), f"{v:g} deg is outside the {joint} range [{lo:g}, {hi:g}]"))
+                out.append(
+                    ((*path, key), f"{v:g} deg is outside the {joint} range [{lo:g}, {hi:g}]")
+                )
                 break
         endless = isinstance(seg, Hold | Ramp | Sine) and seg.duration_s is None
         if endless and i < len(segs) - 1:
-            out.append((path, "this segment lasts to the end of the run; the ones after it never play"))
+            out.append(
+                (path, "this segment lasts to the end of the run; the ones after it never play")
+            )
     return out
 
 
@@ -305,10 +316,14 @@ def sample_reference(
             inside = tau < seg.duration_s
             if seg.profile == "min_jerk":
                 pos[mask] = p0 + d * (10 * s**3 - 15 * s**4 + 6 * s**5)
-                vel[mask] = np.where(inside, d * (30 * s**2 - 60 * s**3 + 30 * s**4) / seg.duration_s, 0.0)
+                vel[mask] = np.where(
+                    inside, d * (30 * s**2 - 60 * s**3 + 30 * s**4) / seg.duration_s, 0.0
+                )
             else:
                 pos[mask] = p0 + d * 0.5 * (1 - np.cos(np.pi * s))
-                vel[mask] = np.where(inside, d * 0.5 * np.pi * np.sin(np.pi * s) / seg.duration_s, 0.0)
+                vel[mask] = np.where(
+                    inside, d * 0.5 * np.pi * np.sin(np.pi * s) / seg.duration_s, 0.0
+                )
             end_value = seg.to_deg
         else:
             w = 2 * math.pi * seg.sine_frequency_hz
@@ -358,7 +373,9 @@ def _set_path(doc: dict[str, Any], dotted: str, value: Any) -> None:
     node: Any = doc
     for i, part in enumerate(parts):
         last = i == len(parts) - 1
-        key: str | int = int(part) if part.lstrip("-").isdigit() and isinstance(node, list) else part
+        key: str | int = (
+            int(part) if part.lstrip("-").isdigit() and isinstance(node, list) else part
+        )
         if isinstance(node, list):
             if not isinstance(key, int) or not -len(node) <= key < len(node):
                 raise ScenarioError(f"--set {dotted}: {part!r} is not an index of the list")
@@ -409,7 +426,7 @@ def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) 
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         elif msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
+            msg = msg[len("Value error, ") :]
         if err["type"] == "missing":
             msg = "required key is missing"
         lines.append(_line(located, path, msg, overridden))
@@ -431,8 +448,9 @@ def load_located(located: Located, overrides: list[str] | tuple[str, ...] = ()) 
     if data is None:
         raise ScenarioError(f"{located.source}: the file is empty")
     if not isinstance(data, dict):
-        raise ScenarioError(f"{located.source}:1: a scenario is a mapping of keys, "
-                            f"not a {type(data).__name__}")
+        raise ScenarioError(
+            f"{located.source}:1: a scenario is a mapping of keys, not a {type(data).__name__}"
+        )
     overridden: dict[str, str] = {}
     for text in overrides:
         key, value = parse_override(text)
@@ -453,8 +471,9 @@ def load_scenario(path: Path | str, overrides: list[str] | tuple[str, ...] = ())
     return load_located(located, overrides)
 
 
-def load_scenario_text(text: str, source: str = "<text>",
-                       overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+def load_scenario_text(
+    text: str, source: str = "<text>", overrides: list[str] | tuple[str, ...] = ()
+) -> Scenario:
     try:
         located = load_text(text, source)
     except YamlSourceError as exc:

@@ -24,12 +24,31 @@ import rerun.blueprint as rrb
 #: Columns of the per-cycle trace, in row order.
 COLUMNS: tuple[str, ...] = (
     "t_s",
-    "ref_pos1_deg", "ref_pos2_deg", "ref_vel1_deg_s", "ref_vel2_deg_s",
-    "pos1_deg", "pos2_deg", "vel1_deg_s", "vel2_deg_s",
-    "tmeas1_nmm", "tmeas2_nmm", "text1_nmm", "text2_nmm", "td1_nmm", "td2_nmm",
-    "ujoint1_nmm", "ujoint2_nmm", "cmd1_nmm", "cmd2_nmm",
-    "mode1", "mode2",
-    "lateness_us", "ctrl_us", "loop_us", "fresh", "dsp_state",
+    "ref_pos1_deg",
+    "ref_pos2_deg",
+    "ref_vel1_deg_s",
+    "ref_vel2_deg_s",
+    "pos1_deg",
+    "pos2_deg",
+    "vel1_deg_s",
+    "vel2_deg_s",
+    "tmeas1_nmm",
+    "tmeas2_nmm",
+    "text1_nmm",
+    "text2_nmm",
+    "td1_nmm",
+    "td2_nmm",
+    "ujoint1_nmm",
+    "ujoint2_nmm",
+    "cmd1_nmm",
+    "cmd2_nmm",
+    "mode1",
+    "mode2",
+    "lateness_us",
+    "ctrl_us",
+    "loop_us",
+    "fresh",
+    "dsp_state",
 )
 COL = {name: i for i, name in enumerate(COLUMNS)}
 
@@ -38,10 +57,14 @@ SERIES: dict[str, tuple[tuple[str, str], ...]] = {
     "joints/abduction/position_deg": (("measured", "pos1_deg"), ("reference", "ref_pos1_deg")),
     "joints/flexion/position_deg": (("measured", "pos2_deg"), ("reference", "ref_pos2_deg")),
     "torque/abduction_nmm": (
-        ("external", "text1_nmm"), ("desired", "td1_nmm"), ("sensor", "tmeas1_nmm"),
+        ("external", "text1_nmm"),
+        ("desired", "td1_nmm"),
+        ("sensor", "tmeas1_nmm"),
     ),
     "torque/flexion_nmm": (
-        ("external", "text2_nmm"), ("desired", "td2_nmm"), ("sensor", "tmeas2_nmm"),
+        ("external", "text2_nmm"),
+        ("desired", "td2_nmm"),
+        ("sensor", "tmeas2_nmm"),
     ),
     "actuators/command_nmm": (("actuator1", "cmd1_nmm"), ("actuator2", "cmd2_nmm")),
     "control/mode": (("abduction", "mode1"), ("flexion", "mode2")),
@@ -73,11 +96,30 @@ class Event:
     level: str = "INFO"
 
 
+@dataclass(frozen=True)
+class _Rows:
+    buf: TraceBuffer
+    start: int
+    end: int
+    root: str | None
+
+
+@dataclass(frozen=True)
+class _Ev:
+    ev: Event
+    root: str | None
+
+
 def blueprint(roots: list[str]) -> rrb.Blueprint:
     """Panels: positions, torques, commands and modes, timing, and the event log."""
+
     def views(entity: str, name: str) -> list[rrb.TimeSeriesView]:
-        return [rrb.TimeSeriesView(origin=f"/{r}/{entity}" if r else f"/{entity}",
-                                   name=f"{name} {r}".strip()) for r in roots]
+        return [
+            rrb.TimeSeriesView(
+                origin=f"/{r}/{entity}" if r else f"/{entity}", name=f"{name} {r}".strip()
+            )
+            for r in roots
+        ]
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -126,7 +168,7 @@ class RerunTrace:
             sinks.append(rr.GrpcSink(connect))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint(roots or [self.root]))
         self.flush_rows = flush_rows
-        self._queue: queue.SimpleQueue[tuple[str, object] | None] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[_Rows | _Ev | None] = queue.SimpleQueue()
         self._flushed = 0
         self.error: BaseException | None = None
         self._static_logged: set[str] = set()
@@ -141,11 +183,11 @@ class RerunTrace:
     def rows_ready(self, buf: TraceBuffer, root: str | None = None) -> None:
         """Hand rows ``[flushed, buf.rows)`` to the writer when enough have accumulated."""
         if buf.rows - self._flushed >= self.flush_rows:
-            self._queue.put(("rows", (buf, self._flushed, buf.rows, root)))
+            self._queue.put(_Rows(buf, self._flushed, buf.rows, root))
             self._flushed = buf.rows
 
     def event(self, ev: Event, root: str | None = None) -> None:
-        self._queue.put(("event", (ev, root)))
+        self._queue.put(_Ev(ev, root))
 
     # -- writer thread --------------------------------------------------------------------
     def _main(self) -> None:
@@ -154,13 +196,10 @@ class RerunTrace:
             if item is None:
                 return
             try:
-                kind, payload = item
-                if kind == "rows":
-                    buf, start, end, root = payload  # type: ignore[misc]
-                    self._send_rows(buf, start, end, root)
+                if isinstance(item, _Rows):
+                    self._send_rows(item.buf, item.start, item.end, item.root)
                 else:
-                    ev, root = payload  # type: ignore[misc]
-                    self._send_event(ev, root)
+                    self._send_event(item.ev, item.root)
             except BaseException as exc:  # keep the loop alive; the error goes in the report
                 self.error = exc
 
@@ -170,8 +209,11 @@ class RerunTrace:
             return
         self._static_logged.add(key)
         for entity, series in SERIES.items():
-            self.rec.log(self._entity(entity, root), rr.SeriesLines(names=[s for s, _ in series]),
-                         static=True)
+            self.rec.log(
+                self._entity(entity, root),
+                rr.SeriesLines(names=[s for s, _ in series]),
+                static=True,
+            )
 
     def _send_rows(self, buf: TraceBuffer, start: int, end: int, root: str | None) -> None:
         if end <= start:
@@ -196,14 +238,15 @@ class RerunTrace:
     def _send_event(self, ev: Event, root: str | None) -> None:
         self.rec.set_time("sim_time", duration=np.timedelta64(round(ev.t_s * 1e9), "ns"))
         self.rec.set_time("cycle", sequence=ev.cycle)
-        self.rec.log(self._entity(f"{EVENTS_ENTITY}/{ev.kind}", root),
-                     rr.TextLog(ev.text, level=ev.level))
+        self.rec.log(
+            self._entity(f"{EVENTS_ENTITY}/{ev.kind}", root), rr.TextLog(ev.text, level=ev.level)
+        )
 
     # -- end ---------------------------------------------------------------------------------
     def finish(self, buf: TraceBuffer, root: str | None = None) -> None:
         """Send the rows not yet sent (for this buffer)."""
         if buf.rows > self._flushed:
-            self._queue.put(("rows", (buf, self._flushed, buf.rows, root)))
+            self._queue.put(_Rows(buf, self._flushed, buf.rows, root))
         self._flushed = 0
 
     def close(self) -> None:

@@ -21,7 +21,9 @@ def test_dbc_loads_strictly_without_warnings():
 def test_cantools_dump_is_clean():
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "dump", str(DBC_PATH)],
-        capture_output=True, text=True, check=True,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     assert out.stderr == ""
     for name in ("ACTUATOR_CMD", "ENCODERS", "JOINT_TORQUES", "DSP_STATUS", "DSP_CONTROL"):
@@ -68,7 +70,13 @@ def test_resolution_and_ranges_meet_the_contract():
 def test_priorities_safety_first_then_command_then_sensors():
     c = Contract()
     ids = {m.name: m.frame_id for m in c.db.messages}
-    assert ids["DSP_CONTROL"] < ids["DSP_STATUS"] < ids["ACTUATOR_CMD"] < ids["ENCODERS"] < ids["JOINT_TORQUES"]
+    assert (
+        ids["DSP_CONTROL"]
+        < ids["DSP_STATUS"]
+        < ids["ACTUATOR_CMD"]
+        < ids["ENCODERS"]
+        < ids["JOINT_TORQUES"]
+    )
 
 
 def test_frame_bits_worst_case_stuffing():
@@ -80,7 +88,12 @@ def test_frame_bits_worst_case_stuffing():
 
 def test_cyclic_load_under_60_percent_at_1khz_1mbit():
     load = cyclic_bus_load(period_us=1000, bitrate=1_000_000)
-    assert {m.name for m in load.messages} == {"ACTUATOR_CMD", "ENCODERS", "JOINT_TORQUES", "DSP_STATUS"}
+    assert {m.name for m in load.messages} == {
+        "ACTUATOR_CMD",
+        "ENCODERS",
+        "JOINT_TORQUES",
+        "DSP_STATUS",
+    }
     assert load.load_pct < 60.0
     # the same traffic would not fit a 500 kbit/s bus with the same margin
     assert cyclic_bus_load(period_us=1000, bitrate=500_000).load_pct > 60.0

@@ -125,12 +125,17 @@ def test_wrong_dlc_unknown_id_own_frames_and_odd_frames():
     msg = s.encode(ActuatorCommand((1.0, 2.0)))
     short = can.Message(arbitration_id=msg.arbitration_id, data=msg.data[:5], is_extended_id=False)
     assert r.receive(short).check is Check.BAD_DLC
-    assert r.receive(can.Message(arbitration_id=0x555, data=b"\0" * 8, is_extended_id=False)).check is Check.UNKNOWN_ID
+    assert (
+        r.receive(can.Message(arbitration_id=0x555, data=b"\0" * 8, is_extended_id=False)).check
+        is Check.UNKNOWN_ID
+    )
     own = Sender("FINGER_DSP").encode(Encoders((0.0, 0.0), 0))
     assert r.receive(own).check is Check.NOT_FOR_US
     ext = can.Message(arbitration_id=msg.arbitration_id, data=msg.data, is_extended_id=True)
     assert r.receive(ext).check is Check.BAD_FRAME
-    remote = can.Message(arbitration_id=msg.arbitration_id, is_remote_frame=True, dlc=6, is_extended_id=False)
+    remote = can.Message(
+        arbitration_id=msg.arbitration_id, is_remote_frame=True, dlc=6, is_extended_id=False
+    )
     assert r.receive(remote).check is Check.BAD_FRAME
 
 
@@ -160,3 +165,19 @@ def test_sender_last_counter(node):
     s.encode(DspControl(DspRequest.ENABLE))
     s.encode(DspControl(DspRequest.ENABLE))
     assert s.last_counter(DspControl) == 1
+
+
+@given(
+    st.binary(min_size=2, max_size=8),
+    st.integers(0, 15),
+    st.sampled_from([0x010, 0x020, 0x100, 0x180, 0x181]),
+)
+def test_crc_equals_cantools_profile2_reference(payload, counter, frame_id):
+    """Our fast CRC is exactly the AUTOSAR profile 2 CRC that cantools computes."""
+    from cantools.autosar.end_to_end import compute_profile2_crc
+
+    from hil_bench.protocol import contract
+
+    c = contract()
+    data_id = (c.data_id[frame_id] + counter) & 0xFF
+    assert c.crc(frame_id, payload, counter) == compute_profile2_crc(payload, data_id)

@@ -20,7 +20,11 @@ from hil_bench.trace import TraceBuffer
 
 
 def switch_metrics(
-    buf: TraceBuffer, events: list[tuple[int, Event]], *, target_nmm: float, band_pct: float,
+    buf: TraceBuffer,
+    events: list[tuple[int, Event]],
+    *,
+    target_nmm: float,
+    band_pct: float,
     torque_dof: str,
 ) -> dict[str, Any]:
     switches = [(k, e) for k, e in events if e.kind == "switch" and e.to_mode == "torque"]
@@ -28,18 +32,28 @@ def switch_metrics(
     out: dict[str, Any] = {
         "count": len(switches),
         "events": [
-            {"t_s": round(e.t_s, 6), "dof": e.dof, "from": e.from_mode, "to": e.to_mode,
-             "torque_nmm": round(e.torque_nmm, 3)}
-            for _, e in events if e.kind == "switch"
+            {
+                "t_s": round(e.t_s, 6),
+                "dof": e.dof,
+                "from": e.from_mode,
+                "to": e.to_mode,
+                "torque_nmm": round(e.torque_nmm, 3),
+            }
+            for _, e in events
+            if e.kind == "switch"
         ],
         "max_jump_nmm": None,
         "overshoot_pct": None,
         "settling_time_s": None,
         "contact_lost": bool(losses),
-        "contact_loss_events": [{"t_s": round(e.t_s, 6), "dof": e.dof,
-                                 "torque_nmm": round(e.torque_nmm, 3)} for _, e in losses],
+        "contact_loss_events": [
+            {"t_s": round(e.t_s, 6), "dof": e.dof, "torque_nmm": round(e.torque_nmm, 3)}
+            for _, e in losses
+        ],
     }
-    first = next(((k, e) for k, e in switches if e.dof == torque_dof), switches[0] if switches else None)
+    first = next(
+        ((k, e) for k, e in switches if e.dof == torque_dof), switches[0] if switches else None
+    )
     if first is None:
         return out
     k0, _ = first
@@ -51,8 +65,12 @@ def switch_metrics(
     end = next((k for k, e in losses if k > k0), buf.rows)
     text = buf.column("text2_nmm" if torque_dof == "flexion" else "text1_nmm")[k0:end]
     if text.size and target_nmm != 0:
-        out["overshoot_pct"] = max(0.0, float((np.nanmax(text * np.sign(target_nmm)) - abs(target_nmm))
-                                             / abs(target_nmm) * 100.0))
+        out["overshoot_pct"] = max(
+            0.0,
+            float(
+                (np.nanmax(text * np.sign(target_nmm)) - abs(target_nmm)) / abs(target_nmm) * 100.0
+            ),
+        )
         band = abs(target_nmm) * band_pct / 100.0
         outside = np.nonzero(~(np.abs(text - target_nmm) <= band))[0]
         t = buf.column("t_s")
@@ -63,16 +81,25 @@ def switch_metrics(
     return out
 
 
-def switch_checks(m: dict[str, Any], expect: SwitchExpect | None, *, judged: bool = True
-                  ) -> list[CheckResult]:
+def switch_checks(
+    m: dict[str, Any], expect: SwitchExpect | None, *, judged: bool = True
+) -> list[CheckResult]:
     out: list[CheckResult] = []
     lost_expected = expect.contact_lost if expect is not None else False
-    out.append(CheckResult("switch.contact_lost", m["contact_lost"], lost_expected,
-                           m["contact_lost"] == lost_expected))
+    out.append(
+        CheckResult(
+            "switch.contact_lost",
+            m["contact_lost"],
+            lost_expected,
+            m["contact_lost"] == lost_expected,
+        )
+    )
     if expect is None:
         return out
     if expect.count is not None:
-        out.append(CheckResult("switch.count", m["count"], expect.count, m["count"] == expect.count))
+        out.append(
+            CheckResult("switch.count", m["count"], expect.count, m["count"] == expect.count)
+        )
     if expect.time_s is not None:
         t = m["events"][0]["t_s"] if m["events"] else None
         a, b = expect.time_s

@@ -26,16 +26,24 @@ def stats_us(values: Array) -> dict[str, float] | None:
     if v.size == 0:
         return None
     p50, p99, p999 = np.percentile(v, [50, 99, 99.9])
-    return {"p50": round(float(p50), 2), "p99": round(float(p99), 2), "p999": round(float(p999), 2),
-            "max": round(float(np.max(v)), 2), "mean": round(float(np.mean(v)), 2)}
+    return {
+        "p50": round(float(p50), 2),
+        "p99": round(float(p99), 2),
+        "p999": round(float(p999), 2),
+        "max": round(float(np.max(v)), 2),
+        "mean": round(float(np.mean(v)), 2),
+    }
 
 
 def lateness_summary(lateness_us: Array, period_us: float) -> dict[str, Any]:
     v = lateness_us[~np.isnan(lateness_us)]
     missed = int(np.count_nonzero(v > period_us / 2))
     periods = np.diff(v) + period_us if v.size > 1 else np.array([])
-    return {"lateness_us": stats_us(v), "missed_deadlines": missed,
-            "period_us_measured": stats_us(periods) if periods.size else None}
+    return {
+        "lateness_us": stats_us(v),
+        "missed_deadlines": missed,
+        "period_us_measured": stats_us(periods) if periods.size else None,
+    }
 
 
 def sleep_floor(clock: Clock, period_us: int, cycles: int) -> dict[str, Any]:
@@ -50,8 +58,9 @@ def sleep_floor(clock: Clock, period_us: int, cycles: int) -> dict[str, Any]:
     return {"cycles": cycles, **lateness_summary(late, period_us)}
 
 
-def timing_checks(t: dict[str, Any], expect: TimingExpect | None, *, realtime: bool
-                  ) -> list[CheckResult]:
+def timing_checks(
+    t: dict[str, Any], expect: TimingExpect | None, *, realtime: bool
+) -> list[CheckResult]:
     if expect is None:
         return []
     out: list[CheckResult] = []
@@ -64,16 +73,30 @@ def timing_checks(t: dict[str, Any], expect: TimingExpect | None, *, realtime: b
         if limit is None:
             continue
         if not realtime:
-            out.append(CheckResult(name, None, limit, True, judged=False,
-                                   note="judged in realtime mode only"))
+            out.append(
+                CheckResult(
+                    name, None, limit, True, judged=False, note="judged in realtime mode only"
+                )
+            )
             continue
         c = at_most(name, value, limit)
         if c is not None:
             ref = t.get("reference", {}).get("lateness_us") or {}
             key = name.split(".")[1].replace("_lateness_us", "")
-            ref_val = ref.get(key) if key in ("p99", "max") else t.get("reference", {}).get("missed_deadlines")
-            out.append(CheckResult(c.name, c.value, c.limit, c.passed,
-                                   note=f"bare sleep loop in the same run: {ref_val}"))
+            ref_val = (
+                ref.get(key)
+                if key in ("p99", "max")
+                else t.get("reference", {}).get("missed_deadlines")
+            )
+            out.append(
+                CheckResult(
+                    c.name,
+                    c.value,
+                    c.limit,
+                    c.passed,
+                    note=f"bare sleep loop in the same run: {ref_val}",
+                )
+            )
     comp = (t.get("compute_us") or {}).get("p99")
     c = at_most("timing.p99_compute_us", comp, expect.p99_compute_us)
     if c is not None:

@@ -68,8 +68,9 @@ def tracking_metrics(
     return out
 
 
-def tracking_checks(metrics: dict[str, float | None], expect: TrackingExpect | None
-                    ) -> list[CheckResult]:
+def tracking_checks(
+    metrics: dict[str, float | None], expect: TrackingExpect | None
+) -> list[CheckResult]:
     if expect is None:
         return []
     out = []

@@ -20,36 +20,59 @@ EXIT_INTERRUPTED = 130
 
 def bus_options(f: F) -> F:
     """python-can's own terms for choosing a bus."""
-    for opt in reversed([
-        click.option("--interface", default=None,
-                     help="python-can interface (default: in-process emulator on 'virtual')."),
-        click.option("--channel", default=None, help="python-can channel."),
-        click.option("--bitrate", type=int, default=None, help="Bit rate."),
-        click.option("--bus-arg", "bus_args", multiple=True, metavar="KEY=VALUE",
-                     help="Extra interface option, repeatable."),
-        click.option("--bus-from-config", is_flag=True,
-                     help="Let python-can's config files / CAN_* variables supply the bus."),
-    ]):
+    for opt in reversed(
+        [
+            click.option(
+                "--interface",
+                default=None,
+                help="python-can interface (default: in-process emulator on 'virtual').",
+            ),
+            click.option("--channel", default=None, help="python-can channel."),
+            click.option("--bitrate", type=int, default=None, help="Bit rate."),
+            click.option(
+                "--bus-arg",
+                "bus_args",
+                multiple=True,
+                metavar="KEY=VALUE",
+                help="Extra interface option, repeatable.",
+            ),
+            click.option(
+                "--bus-from-config",
+                is_flag=True,
+                help="Let python-can's config files / CAN_* variables supply the bus.",
+            ),
+        ]
+    ):
         f = opt(f)
     return f
 
 
-def bus_spec(interface: str | None, channel: str | None, bitrate: int | None,
-             bus_args: tuple[str, ...], from_config: bool, scenario: Scenario | None = None
-             ) -> BusSpec | None:
+def bus_spec(
+    interface: str | None,
+    channel: str | None,
+    bitrate: int | None,
+    bus_args: tuple[str, ...],
+    from_config: bool,
+    scenario: Scenario | None = None,
+) -> BusSpec | None:
     """The bus from the options, else the scenario's ``bus:``, else None (private virtual)."""
     try:
         args = dict(parse_bus_arg(a) for a in bus_args)
     except BusError as exc:
         raise click.UsageError(str(exc)) from None
     if interface or channel or from_config:
-        return BusSpec(interface or ("" if from_config else "virtual"),
-                       channel or ("" if from_config else "hil-bench"), bitrate, args,
-                       from_config=from_config)
+        return BusSpec(
+            interface or ("" if from_config else "virtual"),
+            channel or ("" if from_config else "hil-bench"),
+            bitrate,
+            args,
+            from_config=from_config,
+        )
     if scenario is not None and scenario.bus is not None:
         b = scenario.bus
-        return BusSpec(b.interface, b.channel or "hil-bench", bitrate or b.bitrate,
-                       {**b.args, **args})
+        return BusSpec(
+            b.interface, b.channel or "hil-bench", bitrate or b.bitrate, {**b.args, **args}
+        )
     return None
 
 

@@ -19,12 +19,18 @@ def dbc(period_us: int, bitrate: int) -> None:
     for m in sorted(c.db.messages, key=lambda m: m.frame_id):
         cyc = f"{m.cycle_time} ms" if m.cycle_time else "event"
         rx = sorted({r for s in m.signals for r in s.receivers})
-        click.echo(f"0x{m.frame_id:03X}  {m.name:<14} {m.length:>3}  {cyc:>7}  "
-                   f"{','.join(m.senders):<10}  {','.join(rx)}")
+        click.echo(
+            f"0x{m.frame_id:03X}  {m.name:<14} {m.length:>3}  {cyc:>7}  "
+            f"{','.join(m.senders):<10}  {','.join(rx)}"
+        )
     load = cyclic_bus_load(period_us=period_us, bitrate=bitrate)
-    click.echo(f"\nworst-case cyclic load at {period_us} us, {bitrate / 1e6:g} Mbit/s "
-               "(standard ids, worst-case bit stuffing):")
+    click.echo(
+        f"\nworst-case cyclic load at {period_us} us, {bitrate / 1e6:g} Mbit/s "
+        "(standard ids, worst-case bit stuffing):"
+    )
     for r in load.messages:
-        click.echo(f"  {r.name:<14} {r.bits_per_frame:>4} bits every {r.cycle_ms:g} ms = "
-                   f"{r.bits_per_s / 1000:7.1f} kbit/s")
+        click.echo(
+            f"  {r.name:<14} {r.bits_per_frame:>4} bits every {r.cycle_ms:g} ms = "
+            f"{r.bits_per_s / 1000:7.1f} kbit/s"
+        )
     click.echo(f"  total {load.bits_per_s / 1000:.1f} kbit/s = {load.load_pct:.1f} % of the bus")

@@ -23,7 +23,9 @@ def list_scenarios(folder: Path | None) -> None:
     for p in paths:
         try:
             sc = load_scenario(p)
-            click.echo(f"{p.stem:<{width}}  {sc.duration_s:>5g} s  {sc.controller.kind:<12} "
-                       f"{sc.description}")
+            click.echo(
+                f"{p.stem:<{width}}  {sc.duration_s:>5g} s  {sc.controller.kind:<12} "
+                f"{sc.description}"
+            )
         except ScenarioError as exc:
             click.echo(f"{p.stem:<{width}}  INVALID: {str(exc).splitlines()[0]}")

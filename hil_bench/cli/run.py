@@ -26,45 +26,90 @@ def _progress(name: str) -> Any:
         return None
 
     def show(k: int, n: int) -> None:
-        click.echo(f"\r  {name}: {100 * k // max(n, 1):3d} % ({k}/{n} cycles)", nl=False,
-                   err=True)
+        click.echo(f"\r  {name}: {100 * k // max(n, 1):3d} % ({k}/{n} cycles)", nl=False, err=True)
 
     return show
 
 
-@click.command(epilog="""\b
+@click.command(
+    epilog="""\b
 Examples:
   hil-bench run scenarios/glass_plate_contact.yaml
   hil-bench run scenarios/glass_plate_contact.yaml --mode realtime --duration 1
   hil-bench run scenarios/*.yaml --duration 0.5 --out /tmp/smoke --junit /tmp/smoke/junit.xml
   hil-bench run scenarios/glass_plate_contact.yaml --set controller.gains.kp_nmm_per_deg=120
   hil-bench run scenarios/glass_plate_contact.yaml --spawn        # open the Rerun viewer
-""")
+"""
+)
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--mode", type=click.Choice(["lockstep", "realtime"]), default=None,
-              help="Override the scenario's time mode.")
+@click.option(
+    "--mode",
+    type=click.Choice(["lockstep", "realtime"]),
+    default=None,
+    help="Override the scenario's time mode.",
+)
 @bus_options
-@click.option("--emulator", type=click.Choice(["thread", "process", "none"]), default="thread",
-              show_default=True, help="Where the firmware runs: in-process, child process, "
-              "or a real hand on the bus.")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("runs"),
-              show_default=True, help="One folder per scenario run goes here.")
+@click.option(
+    "--emulator",
+    type=click.Choice(["thread", "process", "none"]),
+    default="thread",
+    show_default=True,
+    help="Where the firmware runs: in-process, child process, or a real hand on the bus.",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path),
+    default=Path("runs"),
+    show_default=True,
+    help="One folder per scenario run goes here.",
+)
 @click.option("--seed", type=int, default=None, help="Override the scenario's seed.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override any scenario key (validated like the file). Repeatable.")
-@click.option("--duration", type=float, default=None,
-              help="Shorten each run to this many seconds (smoke tests; checks are not judged).")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override any scenario key (validated like the file). Repeatable.",
+)
+@click.option(
+    "--duration",
+    type=float,
+    default=None,
+    help="Shorten each run to this many seconds (smoke tests; checks are not judged).",
+)
 @click.option("--spawn", is_flag=True, help="Open the Rerun viewer and stream to it.")
-@click.option("--connect", metavar="URL", default=None,
-              help="Stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.")
-@click.option("--junit", "junit_file", type=click.Path(path_type=Path), default=None,
-              help="Also write a JUnit XML report.")
+@click.option(
+    "--connect",
+    metavar="URL",
+    default=None,
+    help="Stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.",
+)
+@click.option(
+    "--junit",
+    "junit_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Also write a JUnit XML report.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="Only the verdict lines.")
 def run(
-    files: tuple[Path, ...], mode: str | None, interface: str | None, channel: str | None,
-    bitrate: int | None, bus_args: tuple[str, ...], bus_from_config: bool, emulator: str,
-    out_dir: Path, seed: int | None, overrides: tuple[str, ...], duration: float | None,
-    spawn: bool, connect: str | None, junit_file: Path | None, quiet: bool,
+    files: tuple[Path, ...],
+    mode: str | None,
+    interface: str | None,
+    channel: str | None,
+    bitrate: int | None,
+    bus_args: tuple[str, ...],
+    bus_from_config: bool,
+    emulator: str,
+    out_dir: Path,
+    seed: int | None,
+    overrides: tuple[str, ...],
+    duration: float | None,
+    spawn: bool,
+    connect: str | None,
+    junit_file: Path | None,
+    quiet: bool,
 ) -> None:
     """Run scenario FILES and judge them by their expectations.
 
@@ -90,9 +135,15 @@ def run(
         while run_dir.exists():
             run_dir = out_dir / f"{stamp}-{sc.name}-{n}"
             n += 1
-        opts = RunOptions(out_dir=run_dir, emulator=emulator,  # type: ignore[arg-type]
-                          bus=spec, duration_s=duration, spawn=spawn, connect=connect,
-                          progress=None if quiet else _progress(sc.name))
+        opts = RunOptions(
+            out_dir=run_dir,
+            emulator=emulator,  # type: ignore[arg-type]
+            bus=spec,
+            duration_s=duration,
+            spawn=spawn,
+            connect=connect,
+            progress=None if quiet else _progress(sc.name),
+        )
         try:
             result = run_scenario(sc, opts)
         except SetupError as exc:
@@ -112,13 +163,22 @@ def run(
     if len(results) > 1 or junit_file:
         overall = {
             "passed": all(r["passed"] for r, _ in results),
-            "runs": [{"scenario": r["scenario"], "verdict": verdict(r), "passed": r["passed"],
-                      "dir": str(d)} for r, d in results],
+            "runs": [
+                {
+                    "scenario": r["scenario"],
+                    "verdict": verdict(r),
+                    "passed": r["passed"],
+                    "dir": str(d),
+                }
+                for r, d in results
+            ],
         }
         write_json(out_dir / f"{stamp}-summary.json", overall)
         if len(results) > 1:
-            click.echo(f"\n{sum(r['passed'] for r, _ in results)} of {len(results)} scenarios "
-                       f"passed  ({out_dir / f'{stamp}-summary.json'})")
+            click.echo(
+                f"\n{sum(r['passed'] for r, _ in results)} of {len(results)} scenarios "
+                f"passed  ({out_dir / f'{stamp}-summary.json'})"
+            )
     if junit_file:
         junit_file.parent.mkdir(parents=True, exist_ok=True)
         junit_file.write_bytes(junit_xml(results))

@@ -12,8 +12,13 @@ from hil_bench.scenario import ScenarioError, load_scenario, scenario_paths
 
 @click.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE",
-              help="Override a key, validated like the file.")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a key, validated like the file.",
+)
 def validate(files: tuple[Path, ...], overrides: tuple[str, ...]) -> None:
     """Validate scenario files (or folders of them); exit 2 if any is invalid.
 

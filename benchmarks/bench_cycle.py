@@ -1,0 +1,169 @@
+"""Cost of one 1 ms control period, part by part, on this machine (a benchmark, not a test).
+
+    python benchmarks/bench_cycle.py [--cycles N]
+
+Emulator side: plant step (all sub-steps), sensor sample, command decode, sensor
+frame encode. Host side: controller step, command encode + send, sensor receive
++ decode, trace buffering. Then the whole lock-step loop of the paper's
+scenario, emulator included, as simulated seconds per wall second.
+Each part is timed per call with ``perf_counter_ns``; median and p99 in µs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+
+from firmware_emulator import plant, sensors
+from firmware_emulator.params import PlantParams
+from hil_bench import transmission
+from hil_bench.control import Measurement, Reference
+from hil_bench.control import hybrid as controller
+from hil_bench.protocol import (
+    ActuatorCommand,
+    Encoders,
+    JointTorques,
+    Receiver,
+    Sender,
+    SensorStatus,
+)
+from hil_bench.runner import RunOptions, run_scenario
+from hil_bench.scenario import load_scenario, reference_arrays
+from hil_bench.trace import COLUMNS, TraceBuffer
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed(fn, n: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+    out = np.empty(n)
+    clock = time.perf_counter_ns
+    for i in range(n):
+        t0 = clock()
+        fn(i)
+        out[i] = clock() - t0
+    return out / 1000.0
+
+
+def row(name: str, us: np.ndarray) -> str:
+    return f"| {name} | {np.median(us):.1f} | {np.percentile(us, 99):.1f} |"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--cycles", type=int, default=5000)
+    n = ap.parse_args().cycles
+    sc = load_scenario(ROOT / "scenarios" / "glass_plate_contact.yaml")
+    p = PlantParams()
+    rows: list[str] = []
+    emu_parts: list[np.ndarray] = []
+    host_parts: list[np.ndarray] = []
+
+    # -- emulator side ---------------------------------------------------------------
+    state = plant.initial_state(p, (0.0, 25.0))
+    holder = {"s": state}
+
+    def plant_step(i: int) -> None:
+        holder["s"] = plant.step(holder["s"], (-160.0, 160.0), True, 0.001, p)
+
+    us = timed(plant_step, n)
+    rows.append(row(f"emulator: plant step ({p.substeps} sub-steps, in contact)", us))
+    emu_parts.append(us)
+    noise = sensors.NoiseSource(1)
+    us = timed(lambda i: sensors.sample(holder["s"], noise.next_pair(1.0), p.sensors), n)
+    rows.append(row("emulator: sensor sample + noise", us))
+    emu_parts.append(us)
+    host_tx, dsp_rx = Sender("HOST"), Receiver("FINGER_DSP")
+    cmds = [host_tx.encode(ActuatorCommand((float(i % 300), -1.0))) for i in range(n)]
+    us = timed(lambda i: dsp_rx.receive(cmds[i]), n)
+    rows.append(row("emulator: command check + decode", us))
+    emu_parts.append(us)
+    dsp_tx = Sender("FINGER_DSP")
+
+    def encode_answers(i: int) -> None:
+        dsp_tx.encode(Encoders((1.0, 2.0), i & 0xF))
+        dsp_tx.encode(JointTorques((3.0, 4.0), SensorStatus.OK, i & 0xF))
+
+    us = timed(encode_answers, n)
+    rows.append(row("emulator: encoder + torque frame encode", us))
+    emu_parts.append(us)
+
+    # -- host side ---------------------------------------------------------------------
+    params = sc.controller
+    _, pos, vel = reference_arrays(sc, n)
+    meas = Measurement((0.0, 20.0), (0.0, 40.0))
+    cs = {"s": controller.initial_state(params, meas)}
+
+    def ctrl(i: int) -> None:
+        ref = Reference(i * 1e-3, (pos[i, 0], pos[i, 1]), (vel[i, 0], vel[i, 1]))
+        cs["s"], _, _ = controller.step(cs["s"], meas, ref, 1e-3, params)
+
+    us = timed(ctrl, n)
+    rows.append(row("host: controller step", us))
+    host_parts.append(us)
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    with can.Bus(interface="virtual", channel=channel, ignore_config=True) as a, can.Bus(
+        interface="virtual", channel=channel, ignore_config=True
+    ) as b:
+        tx = Sender("HOST")
+        us = timed(lambda i: a.send(tx.encode(ActuatorCommand((1.0, 2.0)))), n)
+        rows.append(row("host: command encode + send (virtual bus)", us))
+        host_parts.append(us)
+        while b.recv(0.0) is not None:
+            pass
+        dtx = Sender("FINGER_DSP")
+        for i in range(n):
+            b.send(dtx.encode(Encoders((1.0, 2.0), i & 0xF)))
+            b.send(dtx.encode(JointTorques((3.0, 4.0), SensorStatus.OK, i & 0xF)))
+        hrx = Receiver("HOST")
+
+        def recv_two(i: int) -> None:
+            for _ in range(2):
+                msg = a.recv(0.0)
+                assert msg is not None
+                f = hrx.receive(msg).frame
+                if isinstance(f, Encoders):
+                    transmission.actuator_to_joint_angle(f.actuator_deg)
+
+        us = timed(recv_two, n)
+        rows.append(row("host: receive + decode both sensor frames", us))
+        host_parts.append(us)
+    buf = TraceBuffer(n)
+    values = tuple(float(x) for x in range(len(COLUMNS)))
+
+    def trace(i: int) -> None:
+        buf.data[i] = values
+        buf.rows = i + 1
+
+    us = timed(trace, n)
+    rows.append(row("host: trace buffering (one row)", us))
+    host_parts.append(us)
+
+    emu_sum = np.sum(emu_parts, axis=0)
+    host_sum = np.sum(host_parts, axis=0)
+    rows.append(row("**emulator per period (sum of its parts)**", emu_sum))
+    rows.append(row("**host per cycle (sum of its parts)**", host_sum))
+
+    # -- the whole loop ------------------------------------------------------------------
+    factors = []
+    for _ in range(3):
+        r = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
+        factors.append(r.report["timing"]["realtime_factor"])
+        loop = r.report["timing"]["loop_us"]
+
+    print(f"machine: {platform.machine()}, {platform.python_implementation()} "
+          f"{platform.python_version()}, {n} calls per part")
+    print("| part | median µs | p99 µs |\n|---|---|---|")
+    print("\n".join(rows))
+    print(f"\nlock-step loop, glass_plate_contact (3 s, emulator included, no recording): "
+          f"{', '.join(f'{f:.1f}x' for f in factors)} real time; "
+          f"host loop per cycle median {loop['p50']:.0f} µs, p99 {loop['p99']:.0f} µs")
+
+
+if __name__ == "__main__":
+    main()

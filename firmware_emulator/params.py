@@ -1,0 +1,394 @@
+"""Plant and sensor parameters of the emulated base joint, declared once.
+
+Units throughout: degrees, N·mm, seconds (DESIGN.md §3). Every default is the
+DESIGN.md §4 starting point or, where §4 is silent, a value whose derivation is
+given in its ``doc``. The key names (in particular those of ``plate``) are a
+user-facing contract: scenario files override them by name.
+
+Inertia split (DESIGN.md §4: each joint DoF sees ≈0.056 N·mm·s²/deg in total):
+a rotor of ≈1 g·cm² = 1e-7 kg·m² = 1e-4 N·mm·s²/rad behind a ≈120:1 gear
+reflects 1e-4 · 120² = 1.44 N·mm·s²/rad = 0.0251 N·mm·s²/deg to the actuator
+output. Through the differential ``M = A^T diag(J_rotor) A + diag(J_link)``
+and ``A^T A = 2 I``, so each joint sees both rotors: 2 · 0.0252 = 0.0504. The
+remaining 0.0056 N·mm·s²/deg is the link (finger ≈90 g with its centre of mass
+≈50 mm out gives m·r² ≈ 0.0039 N·mm·s²/deg, plus the link's own rotational
+inertia).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError, field_validator, model_validator
+
+from hil_bench.declared import Declared, param
+from hil_bench.transmission import JOINT_RANGE_DEG
+
+_ABD_RANGE, _FLEX_RANGE = JOINT_RANGE_DEG
+
+
+class PlantParamsError(Exception):
+    """Bad plant parameters; the message has one line per problem, each naming its key path."""
+
+
+class ActuatorParams(Declared):
+    """One actuator (motor, current loop, gear) at its output; the defaults are actuator 1's."""
+
+    static_friction_nmm: float = param(
+        12.0,
+        unit="N·mm",
+        ge=0.0,
+        le=200.0,
+        doc="Breakaway (stiction) torque at the actuator output; DESIGN §4 actuator 1.",
+    )
+    coulomb_friction_nmm: float = param(
+        9.5,
+        unit="N·mm",
+        ge=0.0,
+        le=200.0,
+        doc="Sliding (Coulomb) friction level, <= static; DESIGN §4 actuator 1.",
+    )
+    viscous_nmm_per_deg_s: float = param(
+        0.03,
+        unit="N·mm/(deg/s)",
+        ge=0.0,
+        le=10.0,
+        doc="Viscous friction on actuator velocity; DESIGN §4 actuator 1.",
+    )
+    stribeck_velocity_deg_s: float = param(
+        0.5,
+        unit="deg/s",
+        gt=0.0,
+        le=100.0,
+        doc="Stribeck velocity: friction falls from static to Coulomb over this speed; DESIGN §4.",
+    )
+    torque_gain: float = param(
+        1.0,
+        unit="1",
+        gt=0.0,
+        le=2.0,
+        doc="Delivered/commanded torque (torque-constant mismatch); actuator 1 is nominal.",
+    )
+    current_lag_s: float = param(
+        0.0005,
+        unit="s",
+        ge=0.0,
+        le=0.1,
+        doc="First-order current-loop time constant (0 = ideal current loop); DESIGN §4.",
+    )
+    saturation_nmm: float = param(
+        750.0,
+        unit="N·mm",
+        gt=0.0,
+        le=5000.0,
+        doc="Command saturation of the current loop, symmetric; DESIGN §4.",
+    )
+    rotor_inertia_nmm_s2_per_deg: float = param(
+        0.0252,
+        unit="N·mm·s²/deg",
+        gt=0.0,
+        le=10.0,
+        doc="Rotor+gear inertia reflected to the actuator output: 1 g·cm² · 120² (module doc).",
+    )
+
+    @model_validator(mode="after")
+    def _coulomb_below_static(self) -> ActuatorParams:
+        if self.coulomb_friction_nmm > self.static_friction_nmm:
+            raise ValueError(
+                f"coulomb_friction_nmm ({self.coulomb_friction_nmm}) must not exceed "
+                f"static_friction_nmm ({self.static_friction_nmm})"
+            )
+        return self
+
+
+class Actuator2Params(ActuatorParams):
+    """Actuator 2: same model, own defaults (the actuators differ on purpose, DESIGN §4)."""
+
+    static_friction_nmm: float = param(
+        14.5,
+        unit="N·mm",
+        ge=0.0,
+        le=200.0,
+        doc="Breakaway (stiction) torque at the actuator output; DESIGN §4 actuator 2.",
+    )
+    coulomb_friction_nmm: float = param(
+        11.5,
+        unit="N·mm",
+        ge=0.0,
+        le=200.0,
+        doc="Sliding (Coulomb) friction level, <= static; DESIGN §4 actuator 2.",
+    )
+    viscous_nmm_per_deg_s: float = param(
+        0.035,
+        unit="N·mm/(deg/s)",
+        ge=0.0,
+        le=10.0,
+        doc="Viscous friction on actuator velocity; DESIGN §4 actuator 2.",
+    )
+    torque_gain: float = param(
+        0.96,
+        unit="1",
+        gt=0.0,
+        le=2.0,
+        doc="Delivered/commanded torque: actuator 2 delivers 4 % less (DESIGN §4).",
+    )
+
+
+class JointParams(Declared):
+    """Link-side (after the differential) properties of the two joints."""
+
+    abduction_link_inertia_nmm_s2_per_deg: float = param(
+        0.0056,
+        unit="N·mm·s²/deg",
+        gt=0.0,
+        le=10.0,
+        doc="Link inertia about the abduction axis: 0.056 total minus 2 rotors (module doc).",
+    )
+    flexion_link_inertia_nmm_s2_per_deg: float = param(
+        0.0056,
+        unit="N·mm·s²/deg",
+        gt=0.0,
+        le=10.0,
+        doc="Link inertia about the flexion axis: 0.056 total minus 2 rotors (module doc).",
+    )
+
+
+class GravityParams(Declared):
+    """Gravity: flexion holding torque ``amplitude · cos(theta2 + orientation)``; none on abduction.
+
+    The abduction axis is taken as vertical (the seed's finger flexes down onto a plate), so
+    gravity loads flexion only.
+    """
+
+    amplitude_nmm: float = param(
+        40.0,
+        unit="N·mm",
+        ge=0.0,
+        le=1000.0,
+        doc="Peak holding torque on flexion: finger ≈90 g at ≈50 mm (DESIGN §3/§4). 0 = off.",
+    )
+    orientation_deg: float = param(
+        0.0,
+        unit="deg",
+        ge=-180.0,
+        le=180.0,
+        doc="Hand orientation: phase added to theta2; 0 = finger horizontal at theta2 = 0.",
+    )
+
+
+class PlateParams(Declared):
+    """The glass plate: unilateral spring-damper on flexion, tangential stick-slip on abduction."""
+
+    enabled: bool = param(True, unit="", doc="Whether the plate is present in the scenario.")
+    flexion_deg: float = param(
+        26.0,
+        unit="deg",
+        ge=_FLEX_RANGE[0],
+        le=_FLEX_RANGE[1],
+        doc="Flexion angle where contact begins: ≈1.3 s after a 20 deg/s start from 0 (seed).",
+    )
+    stiffness_nmm_per_deg: float = param(
+        500.0,
+        unit="N·mm/deg",
+        gt=0.0,
+        le=20000.0,
+        doc="Environment stiffness K_e; DESIGN §4.",
+    )
+    damping_nmm_s_per_deg: float = param(
+        10.0,
+        unit="N·mm·s/deg",
+        ge=0.0,
+        le=500.0,
+        doc="Environment damping D_e; DESIGN §4 (≈2 makes the seed gains bounce).",
+    )
+    tangential_friction_coeff: float = param(
+        0.2,
+        unit="1",
+        ge=0.0,
+        le=2.0,
+        doc="Max |abduction torque| / normal torque (equal lever arms assumed); 0.2 bounds the "
+        "seed's 40-52 N·mm joint-1 variation at 300 N·mm.",
+    )
+    tangential_stiffness_nmm_per_deg: float = param(
+        300.0,
+        unit="N·mm/deg",
+        gt=0.0,
+        le=20000.0,
+        doc="Stick spring on abduction while in contact: the seed's ≈0.1° joint-1 errors then "
+        "give tens of N·mm, the order of its joint-1 torque variation.",
+    )
+
+
+class StopParams(Declared):
+    """Hard stops at the joint ranges of ``hil_bench.transmission.JOINT_RANGE_DEG``, unilateral."""
+
+    stiffness_nmm_per_deg: float = param(
+        50000.0,
+        unit="N·mm/deg",
+        gt=0.0,
+        le=1.0e6,
+        doc="Stop stiffness: 1400 N·mm (both motors saturated) rests 0.03° inside the stop, 700 "
+        "N·mm from rest 2° away overshoots ≈0.1°; "
+        "omega·h = 0.047 at h = 50 µs, so semi-implicit Euler is well inside its limit.",
+    )
+    damping_nmm_s_per_deg: float = param(
+        80.0,
+        unit="N·mm·s/deg",
+        ge=0.0,
+        le=10000.0,
+        doc="Stop damping: zeta ≈ 0.75 with 0.056 N·mm·s²/deg; h·D/M = 0.07 at h = 50 µs.",
+    )
+
+
+class SensorParams(Declared):
+    """Actuator-side encoders and link-side joint torque sensors (DESIGN §4)."""
+
+    encoder_resolution_deg: float = param(
+        0.001,
+        unit="deg",
+        gt=0.0,
+        le=1.0,
+        doc="Actuator-side encoder quantum; DESIGN §4.",
+    )
+    torque_noise_sigma_nmm: float = param(
+        1.0,
+        unit="N·mm",
+        ge=0.0,
+        le=100.0,
+        doc="Standard deviation of the white torque-sensor noise; DESIGN §4.",
+    )
+    torque_lsb_nmm: float = param(
+        0.25,
+        unit="N·mm",
+        gt=0.0,
+        le=10.0,
+        doc="Torque-sensor quantum (ADC LSB); DESIGN §4.",
+    )
+    torque_offset1_nmm: float = param(
+        0.5,
+        unit="N·mm",
+        ge=-100.0,
+        le=100.0,
+        doc="Abduction torque-sensor zero offset: small, uncompensated (DESIGN §4).",
+    )
+    torque_offset2_nmm: float = param(
+        -0.8,
+        unit="N·mm",
+        ge=-100.0,
+        le=100.0,
+        doc="Flexion torque-sensor zero offset: small, uncompensated (DESIGN §4).",
+    )
+    torque_range_nmm: float = param(
+        1500.0,
+        unit="N·mm",
+        gt=0.0,
+        le=100000.0,
+        doc="Torque-sensor full scale: readings clamp at ±range and flag saturation.",
+    )
+
+
+class InitialParams(Declared):
+    """Initial joint position; None means the caller starts at the reference's initial position."""
+
+    abduction_deg: float | None = param(
+        None,
+        unit="deg",
+        ge=_ABD_RANGE[0],
+        le=_ABD_RANGE[1],
+        doc="Initial abduction; None = the reference's initial value.",
+    )
+    flexion_deg: float | None = param(
+        None,
+        unit="deg",
+        ge=_FLEX_RANGE[0],
+        le=_FLEX_RANGE[1],
+        doc="Initial flexion; None = the reference's initial value.",
+    )
+
+
+class PlantParams(Declared):
+    """Everything the plant and the sensors need; one frozen, validated object."""
+
+    actuator1: ActuatorParams = ActuatorParams()
+    actuator2: Actuator2Params = Actuator2Params()
+    joint: JointParams = JointParams()
+    gravity: GravityParams = GravityParams()
+    plate: PlateParams = PlateParams()
+    stops: StopParams = StopParams()
+    sensors: SensorParams = SensorParams()
+    initial: InitialParams = InitialParams()
+    substeps: int = param(
+        20,
+        unit="1",
+        ge=10,
+        le=1000,
+        doc="Minimum integration sub-steps per step call (50 µs at 1 kHz); more are taken "
+        "automatically if dt would make a sub-step unstable.",
+    )
+
+    @field_validator("actuator2", mode="before")
+    @classmethod
+    def _accept_plain_actuator(cls, value: Any) -> Any:
+        """Accept a plain ActuatorParams for actuator 2 (all its fields are explicit)."""
+        if isinstance(value, ActuatorParams) and not isinstance(value, Actuator2Params):
+            return value.model_dump()
+        return value
+
+
+def _format_errors(exc: ValidationError) -> str:
+    lines: list[str] = []
+    for err in exc.errors():
+        loc = ".".join(str(part) for part in err["loc"]) or "<root>"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key" + _allowed_keys_hint(err["loc"][:-1])
+        elif msg.startswith("Value error, "):
+            msg = msg[len("Value error, ") :]
+        lines.append(f"{loc}: {msg}")
+    return "\n".join(lines)
+
+
+def _allowed_keys_hint(parent: tuple[int | str, ...]) -> str:
+    model: type[BaseModel] = PlantParams
+    for part in parent:
+        field = model.model_fields.get(str(part))
+        ann = field.annotation if field is not None else None
+        if not (isinstance(ann, type) and issubclass(ann, BaseModel)):
+            return ""
+        model = ann
+    return " (allowed: " + ", ".join(model.model_fields) + ")"
+
+
+def load_plant_params(mapping: dict[str, Any] | None) -> PlantParams:
+    """Validate a (possibly partial) mapping of overrides; None gives the defaults."""
+    if mapping is None:
+        mapping = {}
+    if not isinstance(mapping, dict):
+        raise PlantParamsError(
+            f"<root>: plant parameters must be a mapping, got {type(mapping).__name__}"
+        )
+    try:
+        return PlantParams.model_validate(mapping)
+    except ValidationError as exc:
+        raise PlantParamsError(_format_errors(exc)) from None
+
+
+def load_plant_params_file(path: str | Path) -> PlantParams:
+    """Load plant parameters from a YAML file (an empty file gives the defaults)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PlantParamsError(f"{path}: cannot read: {exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise PlantParamsError(f"{path}: invalid YAML: {' '.join(str(exc).split())}") from None
+    try:
+        return load_plant_params(data)
+    except PlantParamsError as exc:
+        raise PlantParamsError(
+            "\n".join(f"{path}: {line}" for line in str(exc).splitlines())
+        ) from None

@@ -1,0 +1,385 @@
+"""The base joint's mechanics as a pure step function: actuators, differential, friction, contact.
+
+State is joint space ``q = (theta1, theta2)`` (abduction, flexion); the two
+actuators sit behind the differential of ``hil_bench.transmission``
+(``theta_actuator = A q``, ``T_joint = A^T T_actuator``).
+
+Model, per actuator ``i``: a first-order current loop (time constant
+``current_lag_s``, exact exponential discretisation) towards
+``torque_gain · clamp(command, ±saturation)``; dry friction (Stribeck:
+``Fc + (Fs - Fc) exp(-(w/vs)²)``) plus viscous friction on the actuator
+velocity ``w``; rotor inertia at the actuator output. Link side: link inertia,
+gravity on flexion (holding torque ``amplitude · cos(theta2 + orientation)``),
+hard stops at ``JOINT_RANGE_DEG`` and the plate, each a unilateral
+spring-damper ``max(0, K·pen + D·pen_rate)``, and tangential plate friction: a
+stick spring on abduction anchored where contact began, saturating at
+``mu · F_n`` (the anchor slides along when saturated, an elasto-plastic
+friction element), cleared when contact ends. Joint-space inertia is
+``M = A^T diag(J_rotor) A + diag(J_link)``.
+
+Integration: semi-implicit (symplectic) Euler with at least ``params.substeps``
+fixed sub-steps per call. Environment torques are evaluated at the end of each
+sub-step and used by the next, so the torques reported with a state belong to
+that state. A sub-step is never longer than ``max_substep_s(params)``
+(``omega·h <= 0.1`` for the stiffest element on the lightest mode and
+``h·D/M <= 0.2``); a long ``dt`` (a late real-time tick) just takes more
+sub-steps, so the stiff stops cannot go unstable. With the default stops
+(50 000 N·mm/deg, 80 N·mm·s/deg) ``omega·h = 0.047`` at 20 sub-steps per 1 ms
+and stays below 0.1 down to the minimum of 10. Energy: friction and the
+dampers only remove energy; the one numerical artefact is semi-implicit
+Euler's bounded O(omega·h) energy wobble inside an undamped spring contact.
+
+Link torque sensors read what the transmission pushes on the link,
+``J_link · alpha + gravity + plate normal + tangential - stop torques``
+(positive towards +theta): pressing on the plate while held reads
+``contact + gravity`` on flexion.
+
+Coupled stiction (the subtle part). Dry friction acts on the actuators, but a
+stuck actuator constrains a *combination* of the joints, and the friction it
+must supply depends on what the other actuator does. Each sub-step is solved at
+velocity level (Karnopp-like, as in time-stepping contact solvers): the
+velocity without dry friction ``w*`` is computed, then the dry-friction torques
+``f`` must satisfy ``w+ = w* - h W f`` with ``W = A M^-1 A^T`` (the actuator-space
+inverse inertia) and, per actuator, either ``w+_i = 0`` with ``|f_i| <= Fs_i``
+(stuck), or ``f_i = sign(w+_i) · F_stribeck_i(|w_i|)`` (sliding). With two
+actuators this is solved by projected Gauss-Seidel: actuator ``i`` is stuck iff
+the velocity it would reach this sub-step, given the other's friction, is
+within ``h W_ii Fs_i`` of zero; otherwise it slides. With equal link inertias
+(the default) ``W`` is diagonal and one sweep is exact; otherwise two sweeps,
+warm-started from the previous sub-step's friction, are used. A stuck
+actuator's velocity is exactly zero, so "stuck" means no drift at all; both the
+holding friction of a stuck actuator and the decision to break away account
+for the load the other actuator puts on it through the differential.
+
+Performance: this runs every 1 ms with 20 sub-steps, so the hot loop uses only
+local Python floats (no numpy, no attribute lookups); parameters are read once
+per call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_emulator.params import PlantParams
+from hil_bench.transmission import JOINT_RANGE_DEG
+
+Pair = tuple[float, float]
+
+_DEG = math.pi / 180.0
+#: Beyond this many Stribeck velocities exp(-(w/vs)²) < 1.2e-7: use the Coulomb level.
+_CUT = 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class PlantState:
+    """Plant state after a step; the torques are those acting at that instant."""
+
+    t_s: float
+    joint_deg: Pair
+    joint_vel_deg_s: Pair
+    #: Current-loop output per actuator: delivered torque (after torque_gain, before friction).
+    motor_torque_nmm: Pair
+    #: Link-side joint torque sensors: link inertia + gravity + contact + tangential + stops.
+    link_torque_nmm: Pair
+    #: Plate normal torque on flexion, >= 0.
+    contact_nmm: float
+    #: Tangential plate torque on abduction resisting the motion (positive = plate pushes -theta1).
+    tangential_nmm: float = 0.0
+    #: Whether the finger penetrates the plate (tangential anchor is live).
+    in_contact: bool = False
+    #: Abduction angle the tangential stick spring is anchored at (meaningful when in contact).
+    contact_anchor_deg: float = 0.0
+    #: Dry-friction torque each actuator supplied in the last sub-step (opposes motion).
+    friction_nmm: Pair = (0.0, 0.0)
+    #: Whether each actuator was stuck (zero velocity held by static friction) in the last sub-step.
+    actuator_stuck: tuple[bool, bool] = (True, True)
+
+
+def joint_inertia(params: PlantParams) -> tuple[float, float, float]:
+    """Joint-space inertia ``(M11, M12, M22)`` of ``A^T diag(J_rotor) A + diag(J_link)``."""
+    jr1 = params.actuator1.rotor_inertia_nmm_s2_per_deg
+    jr2 = params.actuator2.rotor_inertia_nmm_s2_per_deg
+    jnt = params.joint
+    return (
+        jr1 + jr2 + jnt.abduction_link_inertia_nmm_s2_per_deg,
+        jr2 - jr1,
+        jr1 + jr2 + jnt.flexion_link_inertia_nmm_s2_per_deg,
+    )
+
+
+def max_substep_s(params: PlantParams) -> float:
+    """Longest stable sub-step: ``omega·h <= 0.1`` and ``h·D/M <= 0.2`` on the lightest mode.
+
+    Conservative: it assumes every spring (stop, plate, tangential) and damper
+    acts at once on the smallest eigen-inertia of ``M``.
+    """
+    m11, m12, m22 = joint_inertia(params)
+    return _stable_substep_s(m11, m12, m22, params)
+
+
+def _stable_substep_s(m11: float, m12: float, m22: float, params: PlantParams) -> float:
+    lam_min = 0.5 * (m11 + m22) - math.hypot(0.5 * (m11 - m22), m12)
+    stops, plate = params.stops, params.plate
+    k_max = stops.stiffness_nmm_per_deg
+    d_max = stops.damping_nmm_s_per_deg
+    if plate.enabled:
+        k_max += plate.stiffness_nmm_per_deg + plate.tangential_stiffness_nmm_per_deg
+        d_max += plate.damping_nmm_s_per_deg
+    h = 0.1 * math.sqrt(lam_min / k_max)
+    if d_max > 0.0:
+        h = min(h, 0.2 * lam_min / d_max)
+    return h
+
+
+def initial_state(params: PlantParams, joint_deg: Pair, t_s: float = 0.0) -> PlantState:
+    """The plant at rest at ``joint_deg`` with motors off; sensors read the static load there."""
+    rest = PlantState(
+        t_s=t_s,
+        joint_deg=(float(joint_deg[0]), float(joint_deg[1])),
+        joint_vel_deg_s=(0.0, 0.0),
+        motor_torque_nmm=(0.0, 0.0),
+        link_torque_nmm=(0.0, 0.0),
+        contact_nmm=0.0,
+    )
+    return _advance(rest, (0.0, 0.0), False, 0.0, params)
+
+
+def step(
+    state: PlantState,
+    command_nmm: Pair,
+    enabled: bool,
+    dt_s: float,
+    params: PlantParams,
+) -> PlantState:
+    """Advance by ``dt_s`` under actuator torque commands ``command_nmm`` (N·mm, output side).
+
+    With ``enabled`` False the current loops get a zero input (motors off; the
+    lag state decays).
+    """
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    return _advance(state, command_nmm, enabled, dt_s, params)
+
+
+def _advance(
+    state: PlantState,
+    command_nmm: Pair,
+    enabled: bool,
+    dt_s: float,
+    params: PlantParams,
+) -> PlantState:
+    """The step; ``dt_s == 0`` only evaluates the torques at ``state`` (for ``initial_state``)."""
+    a1 = params.actuator1
+    a2 = params.actuator2
+
+    # --- per-call constants (hoisted out of the loop) ---------------------------
+    m11, m12, m22 = joint_inertia(params)
+    if dt_s > 0.0:
+        n = params.substeps
+        h_max = _stable_substep_s(m11, m12, m22, params)
+        if dt_s > n * h_max:
+            n = math.ceil(dt_s / h_max)
+        h = dt_s / n
+    else:
+        n = 0
+        h = 0.0
+    if enabled:
+        sat1 = a1.saturation_nmm
+        sat2 = a2.saturation_nmm
+        c1, c2 = command_nmm
+        c1 = sat1 if c1 > sat1 else (-sat1 if c1 < -sat1 else c1)
+        c2 = sat2 if c2 > sat2 else (-sat2 if c2 < -sat2 else c2)
+        u1 = a1.torque_gain * c1
+        u2 = a2.torque_gain * c2
+    else:
+        u1 = u2 = 0.0
+    tau1 = a1.current_lag_s
+    tau2 = a2.current_lag_s
+    k_lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
+    k_lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
+    fs1 = a1.static_friction_nmm
+    fc1 = a1.coulomb_friction_nmm
+    ds1 = fs1 - fc1
+    cv1 = a1.viscous_nmm_per_deg_s
+    ivs1 = 1.0 / a1.stribeck_velocity_deg_s
+    fs2 = a2.static_friction_nmm
+    fc2 = a2.coulomb_friction_nmm
+    ds2 = fs2 - fc2
+    cv2 = a2.viscous_nmm_per_deg_s
+    ivs2 = 1.0 / a2.stribeck_velocity_deg_s
+
+    det = m11 * m22 - m12 * m12
+    p11 = m22 / det
+    p12 = -m12 / det
+    p22 = m11 / det
+    hp11 = h * p11
+    hp12 = h * p12
+    hp22 = h * p22
+    # Actuator-space inverse inertia W = A M^-1 A^T, times h.
+    hw11 = h * (p11 - 2.0 * p12 + p22)
+    hw12 = h * (p11 - p22)
+    hw22 = h * (p11 + 2.0 * p12 + p22)
+    lim1 = hw11 * fs1
+    lim2 = hw22 * fs2
+    inv_hw11 = 1.0 / hw11 if hw11 > 0.0 else 0.0
+    inv_hw22 = 1.0 / hw22 if hw22 > 0.0 else 0.0
+    coupled = hw12 != 0.0
+    jnt = params.joint
+    jl1 = jnt.abduction_link_inertia_nmm_s2_per_deg
+    jl2 = jnt.flexion_link_inertia_nmm_s2_per_deg
+
+    grav = params.gravity
+    g_amp = grav.amplitude_nmm
+    g_phase = grav.orientation_deg * _DEG
+    (lo1, hi1), (lo2, hi2) = JOINT_RANGE_DEG
+    stops = params.stops
+    ks = stops.stiffness_nmm_per_deg
+    dst = stops.damping_nmm_s_per_deg
+    plate = params.plate
+    plate_on = plate.enabled
+    qp = plate.flexion_deg
+    ke = plate.stiffness_nmm_per_deg
+    de = plate.damping_nmm_s_per_deg
+    mu = plate.tangential_friction_coeff
+    kt = plate.tangential_stiffness_nmm_per_deg
+    exp = math.exp
+    cos = math.cos
+
+    # --- state into locals -------------------------------------------------------
+    q1, q2 = state.joint_deg
+    v1, v2 = state.joint_vel_deg_s
+    m1, m2 = state.motor_torque_nmm
+    f1, f2 = state.friction_nmm
+    stuck1, stuck2 = state.actuator_stuck
+    anchor = state.contact_anchor_deg
+    in_contact = state.in_contact
+    v1_prev = v1
+    v2_prev = v2
+    x1 = x2 = fn = ft = 0.0
+
+    for i in range(n + 1):
+        if i:
+            # Current loops (exact first-order response over h).
+            m1 += (u1 - m1) * k_lag1
+            m2 += (u2 - m2) * k_lag2
+            # Velocity without dry friction: motors - viscous (actuator side) + environment.
+            w1 = v1 - v2
+            w2 = v1 + v2
+            d1 = m1 - cv1 * w1
+            d2 = m2 - cv2 * w2
+            t1 = d1 + d2 + x1
+            t2 = d2 - d1 + x2
+            v1_prev = v1
+            v2_prev = v2
+            vs1 = v1 + hp11 * t1 + hp12 * t2
+            vs2 = v2 + hp12 * t1 + hp22 * t2
+            ws1 = vs1 - vs2
+            ws2 = vs1 + vs2
+            # Dry friction: projected Gauss-Seidel over the two actuators (module doc). The
+            # sliding level is Stribeck at the speed at the start of the sub-step.
+            z = ws1 - hw12 * f2
+            if -lim1 <= z <= lim1:
+                f1 = z * inv_hw11
+                stuck1 = True
+            else:
+                r = w1 * ivs1
+                lev = fc1 + ds1 * exp(-r * r) if -_CUT < r < _CUT else fc1
+                f1 = lev if z > 0.0 else -lev
+                stuck1 = False
+            z = ws2 - hw12 * f1
+            if -lim2 <= z <= lim2:
+                f2 = z * inv_hw22
+                stuck2 = True
+            else:
+                r = w2 * ivs2
+                lev = fc2 + ds2 * exp(-r * r) if -_CUT < r < _CUT else fc2
+                f2 = lev if z > 0.0 else -lev
+                stuck2 = False
+            if coupled:  # second sweep: W is not diagonal (unequal link inertias)
+                z = ws1 - hw12 * f2
+                if -lim1 <= z <= lim1:
+                    f1 = z * inv_hw11
+                    stuck1 = True
+                else:
+                    r = w1 * ivs1
+                    lev = fc1 + ds1 * exp(-r * r) if -_CUT < r < _CUT else fc1
+                    f1 = lev if z > 0.0 else -lev
+                    stuck1 = False
+                z = ws2 - hw12 * f1
+                if -lim2 <= z <= lim2:
+                    f2 = z * inv_hw22
+                    stuck2 = True
+                else:
+                    r = w2 * ivs2
+                    lev = fc2 + ds2 * exp(-r * r) if -_CUT < r < _CUT else fc2
+                    f2 = lev if z > 0.0 else -lev
+                    stuck2 = False
+            w1 = 0.0 if stuck1 else ws1 - hw11 * f1 - hw12 * f2
+            w2 = 0.0 if stuck2 else ws2 - hw12 * f1 - hw22 * f2
+            v1 = 0.5 * (w1 + w2)
+            v2 = 0.5 * (w2 - w1)
+            q1 += h * v1
+            q2 += h * v2
+
+        # Environment torques on the link at the new state (used by the next sub-step).
+        x1 = 0.0
+        x2 = -g_amp * cos(q2 * _DEG + g_phase) if g_amp else 0.0
+        if q1 < lo1:
+            s = ks * (lo1 - q1) - dst * v1
+            if s > 0.0:
+                x1 += s
+        elif q1 > hi1:
+            s = ks * (q1 - hi1) + dst * v1
+            if s > 0.0:
+                x1 -= s
+        if q2 < lo2:
+            s = ks * (lo2 - q2) - dst * v2
+            if s > 0.0:
+                x2 += s
+        elif q2 > hi2:
+            s = ks * (q2 - hi2) + dst * v2
+            if s > 0.0:
+                x2 -= s
+        if plate_on and q2 > qp:
+            fn = ke * (q2 - qp) + de * v2
+            if fn < 0.0:
+                fn = 0.0
+            if not in_contact:
+                in_contact = True
+                anchor = q1
+            ft = kt * (q1 - anchor)
+            lim = mu * fn
+            if ft > lim:
+                ft = lim
+                anchor = q1 - lim / kt
+            elif ft < -lim:
+                ft = -lim
+                anchor = q1 + lim / kt
+            x2 -= fn
+            x1 -= ft
+        else:
+            fn = ft = 0.0
+            in_contact = False
+
+    # Link-side sensors: what the transmission must push on the link.
+    if n:
+        inv_h = 1.0 / h
+        l1 = jl1 * (v1 - v1_prev) * inv_h - x1
+        l2 = jl2 * (v2 - v2_prev) * inv_h - x2
+    else:
+        l1 = -x1
+        l2 = -x2
+    return PlantState(
+        t_s=state.t_s + dt_s,
+        joint_deg=(q1, q2),
+        joint_vel_deg_s=(v1, v2),
+        motor_torque_nmm=(m1, m2),
+        link_torque_nmm=(l1, l2),
+        contact_nmm=fn,
+        tangential_nmm=ft,
+        in_contact=in_contact,
+        contact_anchor_deg=anchor if in_contact else 0.0,
+        friction_nmm=(f1, f2),
+        actuator_stuck=(stuck1, stuck2),
+    )

@@ -1,0 +1,3 @@
+from hil_bench.cli import main
+
+main()

@@ -1,0 +1,219 @@
+"""The emulated DSP under real frames on a virtual bus, with a simulated clock."""
+
+from __future__ import annotations
+
+import can
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_emulator.dsp import Dsp, DspConfig
+from firmware_emulator.params import PlantParams
+from hil_bench.protocol import (
+    ActuatorCommand,
+    Check,
+    DspControl,
+    DspRequest,
+    DspState,
+    DspStatus,
+    Encoders,
+    Fault,
+    JointTorques,
+    Sender,
+)
+
+
+def statuses(rx):
+    return [r.frame for r in rx if isinstance(r.frame, DspStatus)]
+
+
+def boot_and_enable(bench):
+    rx = []
+    for _ in range(25):
+        rx += bench.step()
+    assert bench.dsp.state is DspState.READY
+    bench.send(bench.sender.encode(DspControl(DspRequest.ENABLE)))
+    rx += bench.step()
+    assert bench.dsp.state is DspState.ENABLED
+    return rx
+
+
+def test_boot_ready_enabled_and_heartbeat_every_10_ms(bench):
+    rx = []
+    for _ in range(100):
+        rx += bench.step()
+    st = statuses(rx)
+    assert st[0].state is DspState.BOOT
+    assert st[-1].state is DspState.READY
+    assert [s for s in st if s.state is DspState.BOOT]
+    assert 9 <= len(st) <= 11  # 100 ms of heartbeats at 10 ms, plus one on the state change
+
+
+def test_motors_produce_torque_only_when_enabled(bench):
+    for _ in range(25):
+        bench.step()
+    start = bench.dsp.plant_state.joint_deg
+    for _ in range(50):  # READY: commands are answered but not applied
+        bench.send(bench.sender.encode(ActuatorCommand((-200.0, 200.0))))
+        bench.step()
+    ready_move = bench.dsp.plant_state.joint_deg[1] - start[1]
+    bench.send(bench.sender.encode(DspControl(DspRequest.ENABLE)))
+    bench.step()
+    mid = bench.dsp.plant_state.joint_deg
+    for _ in range(50):
+        bench.send(bench.sender.encode(ActuatorCommand((-200.0, 200.0))))
+        bench.step()
+    enabled_move = bench.dsp.plant_state.joint_deg[1] - mid[1]
+    assert enabled_move > 1.0
+    assert abs(enabled_move) > 10 * abs(ready_move)
+
+
+def test_every_valid_command_is_answered_with_its_counter(bench):
+    boot_and_enable(bench)
+    for _ in range(40):
+        msg = bench.sender.encode(ActuatorCommand((0.0, 40.0)))
+        rx = bench.step()
+        enc = [r.frame for r in rx if isinstance(r.frame, Encoders)]
+        trq = [r.frame for r in rx if isinstance(r.frame, JointTorques)]
+        bench.send(msg)
+        rx = bench.step()
+        enc = [r.frame for r in rx if isinstance(r.frame, Encoders)]
+        trq = [r.frame for r in rx if isinstance(r.frame, JointTorques)]
+        assert len(enc) == 1 and len(trq) == 1
+        assert enc[0].cmd_counter == trq[0].cmd_counter == msg.data[1] & 0xF
+
+
+def test_watchdog_trips_on_time_and_disables_motors(bench):
+    boot_and_enable(bench)
+    for _ in range(5):
+        bench.send(bench.sender.encode(ActuatorCommand((0.0, 40.0))))
+        bench.step()
+    # stop commanding: 10 ms watchdog; at +10 ms still enabled, at +11 ms in FAULT
+    for _ in range(9):
+        bench.step()
+    assert bench.dsp.state is DspState.ENABLED
+    rx = bench.step(1.0) + bench.step(1.0)
+    assert bench.dsp.state is DspState.FAULT
+    assert bench.dsp.faults & Fault.WATCHDOG
+    st = statuses(rx)
+    assert st and st[-1].state is DspState.FAULT and st[-1].faults & Fault.WATCHDOG
+    # no torque in FAULT even when commands resume
+    assert not bench.dsp.enabled
+    # reset fault -> READY, fault bits cleared
+    bench.send(bench.sender.encode(DspControl(DspRequest.RESET_FAULT)))
+    bench.step()
+    assert bench.dsp.state is DspState.READY and bench.dsp.faults == Fault.NONE
+
+
+def test_watchdog_configurable(bench):
+    bench.dsp.config = DspConfig(watchdog_ms=3.0)
+    boot_and_enable(bench)
+    bench.send(bench.sender.encode(ActuatorCommand((0.0, 0.0))))
+    bench.step()
+    bench.step(), bench.step()
+    assert bench.dsp.state is DspState.ENABLED
+    bench.step(), bench.step()
+    assert bench.dsp.state is DspState.FAULT
+
+
+def test_e2e_rejections_are_counted_and_invalid_commands_let_the_watchdog_trip(bench):
+    boot_and_enable(bench)
+    for _ in range(15):
+        msg = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+        bad = bytearray(msg.data)
+        bad[3] ^= 0x10  # corrupt a byte: the CRC fails
+        bench.send(can.Message(arbitration_id=msg.arbitration_id, data=bad, is_extended_id=False))
+        bench.step()
+    assert bench.dsp.state is DspState.FAULT and bench.dsp.faults & Fault.WATCHDOG
+    assert bench.dsp.counters.rejected_by["bad_crc"] == 15
+    status = statuses(bench.step(10.0))[-1]
+    assert status.rejected_frames == 15
+
+
+def test_repeated_counter_wrong_dlc_unknown_id_rejected(bench):
+    boot_and_enable(bench)
+    msg = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+    bench.send(msg)
+    bench.send(msg)  # repeated counter
+    bench.send(
+        can.Message(arbitration_id=msg.arbitration_id, data=msg.data[:4], is_extended_id=False)
+    )
+    bench.send(can.Message(arbitration_id=0x7E0, data=b"\x01\x02", is_extended_id=False))
+    bench.step()
+    by = bench.dsp.counters.rejected_by
+    assert by == {"repeated_counter": 1, "bad_dlc": 1, "unknown_id": 1}
+    assert bench.dsp.counters.commands_applied == 1
+
+
+def test_flood_of_garbage_does_not_stop_valid_commands(bench):
+    boot_and_enable(bench)
+    answered = 0
+    for k in range(50):
+        valid = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+        for j in range(20):  # 20 garbage frames per valid command
+            if j % 2:  # unknown identifiers
+                bench.send(
+                    can.Message(arbitration_id=0x300 + j, data=bytes([k, j]), is_extended_id=False)
+                )
+            else:  # the command with one bit flipped: CRC-8 detects every single-bit error
+                bad = bytearray(valid.data)
+                bad[2 + j % 4] ^= 1 << (j % 8)
+                bench.send(
+                    can.Message(arbitration_id=valid.arbitration_id, data=bad, is_extended_id=False)
+                )
+        bench.send(valid)
+        rx = bench.step()
+        answered += sum(isinstance(r.frame, Encoders) for r in rx)
+    assert answered == 50
+    assert bench.dsp.state is DspState.ENABLED
+    assert bench.dsp.counters.rejected == 50 * 20
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 0x7FF), st.binary(max_size=8))
+def test_random_frames_never_crash_the_dsp(arb_id, payload):
+    dsp = Dsp(PlantParams(), DspConfig(boot_ms=0), mode="lockstep")
+    dsp.on_time(0)
+    out = dsp.on_frame(can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False), 1000)
+    assert isinstance(out, list)
+    assert dsp.counters.rejected + dsp.counters.commands_applied + len(out) >= 0
+
+
+def _stream(seed):
+    dsp = Dsp(
+        PlantParams(),
+        DspConfig(boot_ms=0),
+        seed=seed,
+        mode="lockstep",
+        initial_joint_deg=(0.0, 20.0),
+    )
+    s = Sender("HOST")
+    out = []
+    now = 0
+    out += dsp.on_time(now)
+    out += dsp.on_frame(s.encode(DspControl(DspRequest.ENABLE)), now)
+    for k in range(300):
+        now += 1_000_000
+        out += dsp.on_frame(s.encode(ActuatorCommand((-60.0 + k * 0.1, 60.0))), now)
+    return [bytes(m.data) for m in out]
+
+
+def test_same_seed_identical_sensor_streams_different_seed_differs():
+    a, b, c = _stream(3), _stream(3), _stream(4)
+    assert a == b
+    assert a != c
+
+
+def test_dsp_reset_goes_back_to_boot(bench):
+    boot_and_enable(bench)
+    bench.dsp.reset(bench.clock.now_ns())
+    assert bench.dsp.state is DspState.BOOT
+    for _ in range(25):
+        bench.step()
+    assert bench.dsp.state is DspState.READY
+
+
+def test_receiver_check_counts_host_side(bench):
+    rx = []
+    for _ in range(30):
+        rx += bench.step()
+    assert all(r.check is Check.OK for r in rx)

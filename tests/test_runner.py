@@ -1,0 +1,253 @@
+"""The runner end to end on the in-process emulator (lock-step, deterministic)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from click.testing import CliRunner
+
+from hil_bench.cli import main
+from hil_bench.runner import RunOptions, SetupError, run_scenario
+from hil_bench.scenario import load_scenario
+from hil_bench.trace import SERIES
+
+ROOT = Path(__file__).resolve().parents[1]
+SC = ROOT / "scenarios"
+SHIPPED = sorted(SC.glob("*.yaml"))
+
+
+def quick(**kw):
+    return RunOptions(recording=False, handle_sigint=False, **kw)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_every_shipped_scenario_smoke_runs(path):
+    r = run_scenario(load_scenario(path), quick(duration_s=0.3))
+    rep = r.report
+    assert rep["shortened"] and not rep["aborted"], rep["abort_reason"]
+    assert rep["timing"]["cycles"] == 300 or rep["stop_reason"] != "end of scenario"
+    assert rep["stop"]["motors_disabled"] is True
+
+
+def test_paper_scenario_passes_and_is_deterministic():
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    a = run_scenario(sc, quick()).report
+    b = run_scenario(sc, quick()).report
+    assert a["passed"], [c for c in a["checks"] if not c["passed"]]
+    assert a["metrics"] == b["metrics"]
+    assert a["switch"]["events"] == b["switch"]["events"]
+    assert a["switch"]["count"] == 1
+    assert 1.2 <= a["switch"]["events"][0]["t_s"] <= 1.45
+    c = run_scenario(load_scenario(SC / "glass_plate_contact.yaml", ["seed=2"]), quick()).report
+    assert c["metrics"] != a["metrics"]  # the seed reaches the sensor noise
+
+
+def test_a_changed_gain_changes_the_result():
+    base = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
+    soft = run_scenario(
+        load_scenario(SC / "glass_plate_contact.yaml", ["controller.gains.kp_nmm_per_deg=40"]),
+        quick(),
+    ).report
+    assert (
+        soft["metrics"]["joint1_position_rmse_deg"] != base["metrics"]["joint1_position_rmse_deg"]
+    )
+
+
+def test_recording_and_report_written_and_read_back(tmp_path):
+    rr.set_strict_mode(True)
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    r = run_scenario(sc, RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.5))
+    rep = json.loads((tmp_path / "report.json").read_text())
+    for key in (
+        "scenario",
+        "controller",
+        "mode",
+        "seed",
+        "passed",
+        "metrics",
+        "switch",
+        "timing",
+        "checks",
+        "faults",
+        "frames",
+        "recording",
+    ):
+        assert key in rep
+    assert rep["recording"] == "trace.rrd" and rep["recording_error"] is None
+    rows: dict[str, int] = {}
+    texts = 0
+    for chunk in rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream():
+        path = str(chunk.entity_path)
+        if chunk.is_static:
+            continue
+        if path.startswith("/events"):
+            texts += chunk.to_record_batch().num_rows
+            continue
+        rows[path] = rows.get(path, 0) + chunk.to_record_batch().num_rows
+    for entity in SERIES:
+        assert rows.get("/" + entity) == r.report["timing"]["cycles"] == 500, (entity, rows)
+    assert texts >= 2  # enable, disable at least
+
+
+def test_low_damping_plate_is_contact_loss_and_fails_unless_expected():
+    path = SC / "low_damping_plate.yaml"
+    rep = run_scenario(load_scenario(path), quick()).report
+    assert rep["switch"]["contact_lost"] and rep["passed"]
+    rep = run_scenario(load_scenario(path, ["expect.switch.contact_lost=false"]), quick()).report
+    assert not rep["passed"]
+    failing = [c["name"] for c in rep["checks"] if not c["passed"]]
+    assert failing == ["switch.contact_lost"]
+
+
+def test_watchdog_scenario_faults_and_stops_safely():
+    rep = run_scenario(load_scenario(SC / "watchdog_trip.yaml"), quick()).report
+    assert rep["passed"], [c for c in rep["checks"] if not c["passed"]]
+    assert [f["name"] for f in rep["faults"]] == ["watchdog"]
+    assert rep["stop"]["dsp_state"] == "FAULT" and rep["stop"]["motors_disabled"]
+    checks = {c["name"]: c for c in rep["checks"]}
+    assert 10.0 <= checks["faults.safe_stop_ms"]["value"] <= 12.0
+    # without expecting it, the same fault aborts the run and fails it
+    rep = run_scenario(
+        load_scenario(SC / "watchdog_trip.yaml", ["expect.faults=[]", "expect.safe_stop_ms=null"]),
+        quick(),
+    ).report
+    assert rep["aborted"] and not rep["passed"] and "watchdog" in rep["abort_reason"]
+    assert rep["stop"]["motors_disabled"]
+
+
+def test_stop_request_mid_run_keeps_report_and_recording(tmp_path):
+    """The same path as Ctrl-C (the SIGINT handler sets this event)."""
+    stop = threading.Event()
+
+    def progress(k: int, n: int) -> None:
+        if k >= 1000:
+            stop.set()
+
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    run_scenario(
+        sc, RunOptions(out_dir=tmp_path, handle_sigint=False, stop=stop, progress=progress)
+    )
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["aborted"] and not rep["passed"] and "stopped" in rep["abort_reason"]
+    assert 1000 <= rep["timing"]["cycles"] < 1100
+    assert rep["stop"]["disable_sent"] and rep["stop"]["motors_disabled"]
+    assert (tmp_path / "trace.rrd").stat().st_size > 0
+    list(rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream())
+
+
+def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path):
+    out = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil_bench",
+            "run",
+            str(SC / "glass_plate_contact.yaml"),
+            "--set",
+            "duration_s=600",
+            "--set",
+            "expect.switch=null",
+            "--out",
+            str(out),
+            "-q",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for _ in range(600):  # wait until the run folder exists and the loop has started
+            if out.exists() and any(out.glob("*/trace.rrd")):
+                break
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    run_dir = next(out.glob("*-glass_plate_contact"))
+    rep = json.loads((run_dir / "report.json").read_text())
+    assert rep["aborted"] and "interrupted" in rep["abort_reason"]
+    assert rep["stop"]["motors_disabled"] is True
+    list(rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream())
+
+
+def test_missing_peer_is_a_clear_setup_error():
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    with pytest.raises(SetupError, match="not available"):
+        run_scenario(sc, quick(emulator="none"))
+
+
+def test_unknown_bus_is_exit_2(tmp_path):
+    res = CliRunner().invoke(
+        main,
+        [
+            "run",
+            str(SC / "glass_plate_contact.yaml"),
+            "--out",
+            str(tmp_path),
+            "--interface",
+            "nosuchbus",
+        ],
+    )
+    assert res.exit_code == 2
+    assert "nosuchbus" in res.output and "Traceback" not in res.output
+
+
+def test_udp_multicast_outside_a_namespace_is_refused(tmp_path):
+    from hil_bench.bus import in_private_netns
+
+    if in_private_netns():
+        pytest.skip("already inside a private network namespace")
+    res = CliRunner().invoke(
+        main,
+        [
+            "run",
+            str(SC / "glass_plate_contact.yaml"),
+            "--out",
+            str(tmp_path),
+            "--interface",
+            "udp_multicast",
+        ],
+    )
+    assert res.exit_code == 2 and "private network namespace" in res.output
+
+
+def test_cli_run_exit_codes(tmp_path):
+    ok = CliRunner().invoke(
+        main, ["run", str(SC / "glass_plate_contact.yaml"), "--out", str(tmp_path), "-q"]
+    )
+    assert ok.exit_code == 0, ok.output
+    bad = CliRunner().invoke(
+        main,
+        [
+            "run",
+            str(SC / "glass_plate_contact.yaml"),
+            "--out",
+            str(tmp_path),
+            "-q",
+            "--set",
+            "expect.tracking.joint1_position_rmse_deg=0.0001",
+        ],
+    )
+    assert bad.exit_code == 1
+    assert "FAIL" in bad.output
+
+
+def test_lockstep_trace_has_every_cycle_and_fresh_measurements():
+    r = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick(duration_s=0.5))
+    assert r.trace.rows == 500
+    assert np.all(r.trace.column("fresh") == 1.0)
+    assert r.report["frames"]["missing"] == 0 and r.report["frames"]["rejected"] == 0
