@@ -149,6 +149,13 @@ def main(
     log.info("on %s, mode %s, watchdog %.1f ms", spec.describe(), mode, config.watchdog_ms)
     try:
         node.run(stop)
+        if dsp.enabled:
+            # Stopped while the motors were on (the host died or was killed): keep
+            # running, as a real DSP would, until the watchdog has taken them off.
+            log.info("stop requested while ENABLED: running until the command watchdog trips")
+            node.run_until(
+                lambda: not dsp.enabled, timeout_s=max(1.0, 5 * config.watchdog_ms / 1000)
+            )
     finally:
         node._log_events()
         log.info(

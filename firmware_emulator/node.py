@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 
 import can
 
@@ -79,6 +80,20 @@ class EmulatorNode:
             self._send(dsp.on_time(clock.now_ns()))
             if self._events_logged < len(dsp.events):
                 self._log_events()
+
+    def run_until(self, done: Callable[[], bool], *, timeout_s: float) -> bool:
+        """Keep serving frames and timers until ``done()`` or ``timeout_s`` of clock time."""
+        until = self.clock.now_ns() + int(timeout_s * 1e9)
+        while not done():
+            if self.clock.now_ns() >= until:
+                return False
+            msg = self.bus.recv(0.001)
+            if msg is not None:
+                self.frames_in += 1
+                self._send(self.dsp.on_frame(msg, self.clock.now_ns()))
+            self._send(self.dsp.on_time(self.clock.now_ns()))
+        self._log_events()
+        return True
 
 
 class EmulatorThread:

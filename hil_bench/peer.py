@@ -10,15 +10,21 @@ DSP its turn (the two processors share the simulated clock; see
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import uuid
+from pathlib import Path
 from typing import Literal, Protocol
 
 import can
+import yaml
 
 from firmware_emulator.dsp import Dsp
 from firmware_emulator.node import EmulatorNode, EmulatorThread
 from hil_bench.bus import BusSpec, open_bus
 from hil_bench.clock import Clock
+from hil_bench.isolation import die_with_parent
 from hil_bench.scenario import Scenario, initial_joint_deg
 
 Placement = Literal["thread", "process", "none"]
@@ -31,6 +37,8 @@ def private_virtual_bus() -> BusSpec:
 
 class Peer(Protocol):
     description: str
+    pumped: bool  # True: an in-process lock-step emulator that runs only when pumped
+    startup_ms: float  # extra time the peer may need before its first status frame
 
     def pump(self) -> None:
         """Let an in-process lock-step emulator handle what the host just sent."""
@@ -60,6 +68,8 @@ class InProcessEmulator:
         )
         self.node = EmulatorNode(self.bus, self.dsp, clock)
         self.lockstep = mode == "lockstep"
+        self.pumped = self.lockstep
+        self.startup_ms = 0.0
         self.thread: EmulatorThread | None = None
         if not self.lockstep:
             self.thread = EmulatorThread(self.node).start()
@@ -78,3 +88,104 @@ class InProcessEmulator:
         if self.thread is not None:
             self.thread.close()
         self.bus.shutdown()
+
+
+class ProcessEmulator:
+    """``firmware-emulator`` as a child process on the same bus as the runner.
+
+    It gets the scenario's plant, seed, time mode and DSP settings on its command
+    line and its log goes to ``emulator.log``. It is stopped with SIGTERM (then
+    SIGKILL) at the end, on error and on Ctrl-C, and it dies with the runner.
+    """
+
+    pumped = False
+    startup_ms = 15_000.0  # a fresh interpreter importing numpy/cantools on a busy VM
+
+    def __init__(self, scenario: Scenario, spec: BusSpec, work_dir: Path) -> None:
+        work_dir.mkdir(parents=True, exist_ok=True)
+        plant_file = work_dir / "emulator_plant.yaml"
+        plant_file.write_text(yaml.safe_dump(scenario.plant.model_dump(mode="json")))
+        a, f = initial_joint_deg(scenario)
+        cmd = [
+            sys.executable,
+            "-m",
+            "firmware_emulator",
+            "--interface",
+            spec.interface,
+            "--channel",
+            spec.channel,
+            "--plant",
+            str(plant_file),
+            "--mode",
+            scenario.mode,
+            "--seed",
+            str(scenario.seed),
+            "--watchdog-ms",
+            str(scenario.dsp.watchdog_ms),
+            "--period-us",
+            str(scenario.period_us),
+            "--initial",
+            str(a),
+            str(f),
+            "--log-level",
+            "INFO",
+        ]
+        if spec.bitrate is not None:
+            cmd += ["--bitrate", str(spec.bitrate)]
+        for key, value in spec.args.items():
+            cmd += ["--bus-arg", f"{key}={value}"]
+        if spec.from_config:
+            cmd.append("--bus-from-config")
+        self.log_path = work_dir / "emulator.log"
+        self._log = self.log_path.open("w")
+        self.proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            preexec_fn=die_with_parent,
+        )
+        self.description = f"firmware-emulator process (pid {self.proc.pid})"
+
+    def pump(self) -> None:
+        pass
+
+    def failure(self) -> str | None:
+        rc = self.proc.poll()
+        if rc is None:
+            return None
+        tail = (
+            self.log_path.read_text(errors="replace").strip().splitlines()[-1:]
+            if (self.log_path.exists())
+            else []
+        )
+        return f"the emulator process exited (code {rc}){': ' + tail[0] if tail else ''}"
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
+class Hardware:
+    """A real hand on the bus: nothing to start, pump or stop but the DSP itself."""
+
+    pumped = False
+    startup_ms = 0.0
+
+    def __init__(self, spec: BusSpec) -> None:
+        self.description = f"real hand on {spec.describe()}"
+
+    def pump(self) -> None:
+        pass
+
+    def failure(self) -> str | None:
+        return None
+
+    def close(self) -> None:
+        pass

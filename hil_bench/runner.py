@@ -30,6 +30,7 @@ import numpy as np
 
 from hil_bench import transmission
 from hil_bench.bus import BusError, BusSpec, open_bus
+from hil_bench.canlog import TrafficLog
 from hil_bench.checks import CheckResult
 from hil_bench.checks.switch import switch_checks, switch_metrics
 from hil_bench.checks.timing import lateness_summary, sleep_floor, stats_us, timing_checks
@@ -38,7 +39,14 @@ from hil_bench.clock import Clock, MonotonicClock, SimClock
 from hil_bench.control import Measurement, Reference
 from hil_bench.control import hybrid as controller
 from hil_bench.faults import HostStall
-from hil_bench.peer import InProcessEmulator, Peer, Placement, private_virtual_bus
+from hil_bench.peer import (
+    Hardware,
+    InProcessEmulator,
+    Peer,
+    Placement,
+    ProcessEmulator,
+    private_virtual_bus,
+)
 from hil_bench.protocol import (
     ActuatorCommand,
     Check,
@@ -77,6 +85,8 @@ class RunOptions:
     handle_sigint: bool = True
     progress: Callable[[int, int], None] | None = None
     measure_floor: bool = True  # real time: bare sleep loop reference before the run
+    hardware: bool = False  # --emulator none drives a real hand: it must be confirmed
+    canlog: str | None = ".log"  # traffic log suffix (.log candump, .asc, .blf); None: none
     stop: threading.Event = field(default_factory=threading.Event)  # set to interrupt
 
 
@@ -143,6 +153,12 @@ class Runner:
         self._interrupted = False
         self.trace: RerunTrace | None = None
         self._bus_spec: BusSpec | None = None
+        self.wall = MonotonicClock(spin_ns=0)  # timeouts on peers that run on their own
+        self.canlog: TrafficLog | None = None
+        self._t0_ns = self.clock.now_ns()
+        self.skipped = 0
+        self.limited = 0
+        self.notes: list[str] = []
 
     # -- frames --------------------------------------------------------------------------
     def _handle(self, msg: can.Message) -> None:
@@ -150,6 +166,8 @@ class Runner:
         if rx.check is Check.NOT_FOR_US:
             return
         self.frames_received += 1
+        if self.canlog is not None:
+            self.canlog.add(msg, is_rx=True, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
         frame = rx.frame
         if frame is None:
             return
@@ -201,7 +219,9 @@ class Runner:
             bus.send(msg)
             self.frames_sent += 1
         except can.CanError as exc:
-            raise _Abort(f"cannot send on the bus: {exc}") from exc
+            raise _Abort(f"cannot send on the bus {self.bus_name}: {exc}") from exc
+        if self.canlog is not None:
+            self.canlog.add(msg, is_rx=False, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
 
     def _event(self, kind: str, text: str, level: str = "INFO") -> None:
         ev = Event(self.t_s, self.cycle, kind, text, level)
@@ -213,7 +233,7 @@ class Runner:
     def _wait(
         self, bus: can.BusABC, peer: Peer, done: Callable[[], bool], timeout_ms: float
     ) -> bool:
-        clock = self.clock
+        clock = self.clock if peer.pumped else self.wall
         deadline = clock.now_ns() + int(timeout_ms * 1e6)
         while True:
             peer.pump()
@@ -225,6 +245,8 @@ class Runner:
             if isinstance(clock, SimClock):
                 clock.advance(self.period_ns)
             else:
+                if isinstance(self.clock, SimClock):  # lock-step with a remote peer
+                    self.clock.advance(self.period_ns)
                 msg = bus.recv(0.002)
                 if msg is not None:
                     self._handle(msg)
@@ -235,10 +257,10 @@ class Runner:
             bus,
             peer,
             lambda: self.dsp_state is not None and self.dsp_state is not DspState.BOOT,
-            timeout,
+            timeout + peer.startup_ms,
         ):
             raise SetupError(
-                f"no DSP answered on bus {self.bus_name} within {timeout:g} ms "
+                f"no DSP answered on bus {self.bus_name} within {timeout + peer.startup_ms:g} ms "
                 f"(no status frame{' after boot' if self.dsp_state is DspState.BOOT else ''})"
             )
         if self.dsp_state is DspState.FAULT:
@@ -300,14 +322,18 @@ class Runner:
                 out.append((a, b))
         return out
 
+    def _prepare(self) -> None:
+        """Everything the loop needs that costs time, computed while the motors are off."""
+        t_ref, ref_pos, ref_vel = reference_arrays(self.sc, self.cycles)
+        self._refs = (ref_pos.tolist(), ref_vel.tolist(), t_ref.tolist())
+
     def _loop(self, bus: can.BusABC, peer: Peer) -> None:
         sc, clock, buf = self.sc, self.clock, self.buf
         params = sc.controller
         n = self.cycles
         period_ns = self.period_ns
         dt_s = sc.period_us * 1e-6
-        t_ref, ref_pos, ref_vel = reference_arrays(sc, n)
-        rp, rv, tt = ref_pos.tolist(), ref_vel.tolist(), t_ref.tolist()
+        rp, rv, tt = self._refs
         stalls = self._stall_cycles()
         expected_faults = set(sc.expect.faults)
         max_missing = sc.host.max_missing_cycles
@@ -323,7 +349,13 @@ class Runner:
         cstate = controller.initial_state(params, self.meas)
         consecutive_missing = 0
         t0 = clock.now_ns() + period_ns
-        wait_for_answer_ns = 0 if isinstance(peer, InProcessEmulator) and lockstep else period_ns
+        pumped = peer.pumped
+        wall_now = self.wall.now_ns
+        answer_timeout_ns = int(sc.host.answer_timeout_ms * 1e6)
+        torque_limit = sc.host.torque_limit_nmm
+        margin = sc.host.joint_limit_margin_deg
+        (lo1, hi1), (lo2, hi2) = transmission.JOINT_RANGE_DEG
+        lo1, hi1, lo2, hi2 = lo1 - margin, hi1 + margin, lo2 - margin, hi2 + margin
         for k in range(n):
             deadline = t0 + k * period_ns
             clock.sleep_until(deadline)
@@ -331,6 +363,14 @@ class Runner:
             w0 = stopwatch()
             self.cycle = k
             self.t_s = tt[k]
+            if not lockstep and woke - deadline > period_ns and k + 1 < n:
+                # More than a period late (the machine stalled): skip this cycle instead
+                # of sending a burst of stale commands; it counts as a missed deadline.
+                self.skipped += 1
+                data[k, COL["t_s"]] = tt[k]
+                data[k, COL["lateness_us"]] = (woke - deadline) / 1000.0
+                buf.rows = k + 1
+                continue
             if stop.is_set() or self._interrupted:
                 raise _Abort("interrupted (SIGINT)" if self._interrupted else "stopped by request")
             failure = peer.failure()
@@ -346,7 +386,8 @@ class Runner:
                 if k == 0 or not any(a <= k - 1 < b for a, b in stalls):
                     self._event("fault_injected", "host stall: no commands sent", "WARN")
                 continue
-            self._drain(bus)
+            if not pumped:  # pumped: everything arrived during the last pump
+                self._drain(bus)
             if self.dsp_state is DspState.FAULT:
                 names = fault_names(self.dsp_faults)
                 unexpected = [x for x in names if x not in expected_faults]
@@ -369,22 +410,37 @@ class Runner:
                     )
             meas = self.meas
             assert meas is not None
+            q1, q2 = meas.joint_deg
+            if not (lo1 <= q1 <= hi1 and lo2 <= q2 <= hi2):
+                raise _Abort(f"host joint-range limit: joints at ({q1:.2f}, {q2:.2f}) deg")
             ref = Reference(tt[k], (rp[k][0], rp[k][1]), (rv[k][0], rv[k][1]))
             c0 = stopwatch()
             cstate, out, cevents = controller.step(cstate, meas, ref, dt_s, params)
             c1 = stopwatch()
             modes = out.modes
-            msg = encode(ActuatorCommand(out.actuator_nmm, (int(modes[0]), int(modes[1]))))
+            u1, u2 = out.actuator_nmm
+            if not (-torque_limit <= u1 <= torque_limit and -torque_limit <= u2 <= torque_limit):
+                self.limited += 1
+                u1 = min(max(u1, -torque_limit), torque_limit)
+                u2 = min(max(u2, -torque_limit), torque_limit)
+            msg = encode(ActuatorCommand((u1, u2), (int(modes[0]), int(modes[1]))))
             self._send(bus, msg)
             sent_ns = clock.now_ns()
             self.last_cmd_ns = sent_ns
             counter = msg.data[1] & 0xF
             peer.pump()
             self._drain(bus)
-            if wait_for_answer_ns and self.meas_counter != counter:
-                limit = deadline + wait_for_answer_ns - 50_000
+            if not pumped and self.meas_counter != counter:
+                # lock-step: wait for the remote DSP (wall time); real time: until the
+                # next deadline, after which a late answer is counted as missing
+                now_fn = wall_now if lockstep else clock.now_ns
+                limit = (
+                    (wall_now() + answer_timeout_ns)
+                    if lockstep
+                    else (deadline + period_ns - 50_000)
+                )
                 while self.meas_counter != counter:
-                    remaining = limit - clock.now_ns()
+                    remaining = limit - now_fn()
                     if remaining <= 0:
                         break
                     m = bus.recv(remaining / 1e9)
@@ -444,19 +500,46 @@ class Runner:
 
     def _open(self) -> tuple[can.BusABC, Peer]:
         opt = self.opt
-        if opt.emulator != "thread":
-            raise SetupError(f"--emulator {opt.emulator} is not available in this build")
-        spec = opt.bus or private_virtual_bus()
-        self._bus_spec = spec
-        try:
-            peer = InProcessEmulator(self.sc, self.clock, spec)
-        except BusError as exc:
-            raise SetupError(str(exc)) from None
+        spec = opt.bus
+        peer: Peer
+        if opt.emulator == "thread":
+            spec = spec or private_virtual_bus()
+            self._bus_spec = spec
+            try:
+                peer = InProcessEmulator(self.sc, self.clock, spec)
+            except BusError as exc:
+                raise SetupError(str(exc)) from None
+        elif opt.emulator == "process":
+            spec = spec or BusSpec("virtual", "hil-bench")
+            self._bus_spec = spec
+            if spec.interface == "virtual":
+                raise SetupError(
+                    "--emulator process needs a bus shared between processes (socketcan on "
+                    "vcan0, or udp_multicast under --isolate); python-can's 'virtual' bus "
+                    "exists only inside one process"
+                )
+            if opt.out_dir is None:
+                raise SetupError("--emulator process needs an output folder for its log")
+            peer = ProcessEmulator(self.sc, spec, opt.out_dir)
+        else:
+            if not opt.hardware:
+                raise SetupError(
+                    "--emulator none drives a real hand on the bus; add --hardware to confirm "
+                    "that motors may move"
+                )
+            if spec is None:
+                raise SetupError("--emulator none needs the hand's bus (--interface/--channel)")
+            self._bus_spec = spec
+            peer = Hardware(spec)
+            self.notes.append("real hardware: the scenario's plant: section is ignored")
         try:
             bus = open_bus(spec)
         except BusError as exc:
             peer.close()
             raise SetupError(str(exc)) from None
+        self._event("start", f"bus {spec.describe()}, peer: {peer.description}")
+        for note in self.notes:
+            self._event("note", note, "WARN")
         return bus, peer
 
     def run(self) -> RunResult:
@@ -478,9 +561,14 @@ class Runner:
                 connect=opt.connect,
             )
             own_trace = True
+        if run_dir is not None and opt.canlog:
+            self.canlog = TrafficLog(run_dir / f"traffic{opt.canlog}", epoch_s=time.time())
         reference: dict[str, Any] | None = None
         if not self.lockstep and opt.measure_floor:
-            reference = sleep_floor(self.clock, self.sc.period_us, self.cycles)
+            floor_cycles = min(
+                self.cycles, round(self.sc.host.reference_floor_max_s * 1e6 / self.sc.period_us)
+            )
+            reference = sleep_floor(self.clock, self.sc.period_us, floor_cycles)
         bus: can.BusABC | None = None
         peer: Peer | None = None
         abort: _Abort | None = None
@@ -493,6 +581,7 @@ class Runner:
         try:
             try:
                 bus, peer = self._open()
+                self._prepare()  # before enabling: the watchdog runs from ENABLE on
                 self._start(bus, peer)
                 self._loop(bus, peer)
             except _Abort as exc:
@@ -527,6 +616,8 @@ class Runner:
     def _close(
         self, bus: can.BusABC | None, peer: Peer | None, own_trace: bool, old_handler: Any
     ) -> None:
+        if self.canlog is not None:
+            self.canlog.close()
         if self.trace is not None:
             self.trace.finish(self.buf, self.opt.root or None)
             if own_trace:
@@ -680,6 +771,13 @@ class Runner:
                 "dsp_rejected": self.dsp_rejected,
                 "status": self.status_count,
             },
+            "host": {
+                "skipped_cycles": self.skipped,
+                "torque_limited_cycles": self.limited,
+                "placement": self.opt.emulator,
+                "notes": self.notes,
+            },
+            "traffic_log": self.canlog.path.name if self.canlog is not None else None,
             "stop": self.stop_info,
             "events": [
                 {"t_s": round(e.t_s, 6), "cycle": e.cycle, "kind": e.kind, "text": e.text}

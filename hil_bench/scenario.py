@@ -173,6 +173,34 @@ class HostSettings(Declared):
     torque_window_after_switch_s: float = param(
         0.3, unit="s", ge=0, doc="joint 2 torque errors are computed from switch + this to the end"
     )
+    reference_floor_max_s: float = param(
+        10.0,
+        unit="s",
+        gt=0,
+        le=3600,
+        doc="real time: the bare sleep-loop reference runs as long as the run, up to this",
+    )
+    answer_timeout_ms: float = param(
+        100.0,
+        unit="ms",
+        gt=0,
+        le=10_000,
+        doc="lock-step with a peer in another process: wall time to wait for the answers",
+    )
+    torque_limit_nmm: float = param(
+        750.0,
+        unit="N·mm",
+        gt=0,
+        le=1600,
+        doc="host-side actuator command limit, independent of the controller",
+    )
+    joint_limit_margin_deg: float = param(
+        2.0,
+        unit="deg",
+        ge=0,
+        le=20,
+        doc="host-side: a joint this far outside its range aborts the run (before the DSP's 3)",
+    )
 
 
 class BusSection(Declared):

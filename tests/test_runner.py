@@ -15,6 +15,7 @@ import pytest
 import rerun as rr
 from click.testing import CliRunner
 
+from hil_bench.bus import BusSpec
 from hil_bench.cli import main
 from hil_bench.runner import RunOptions, SetupError, run_scenario
 from hil_bench.scenario import load_scenario
@@ -184,10 +185,23 @@ def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path)
     list(rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream())
 
 
-def test_missing_peer_is_a_clear_setup_error():
+def test_real_hardware_needs_the_hardware_flag():
     sc = load_scenario(SC / "glass_plate_contact.yaml")
-    with pytest.raises(SetupError, match="not available"):
-        run_scenario(sc, quick(emulator="none"))
+    with pytest.raises(SetupError, match="--hardware"):
+        run_scenario(sc, quick(emulator="none", bus=BusSpec("virtual", "nobody-here")))
+
+
+def test_a_dead_peer_is_a_clear_setup_error_naming_the_bus():
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    spec = BusSpec("virtual", "nobody-here")
+    with pytest.raises(SetupError, match=r"no DSP answered on bus virtual:nobody-here"):
+        run_scenario(sc, quick(emulator="none", hardware=True, bus=spec))
+
+
+def test_process_placement_refuses_the_in_process_virtual_bus(tmp_path):
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    with pytest.raises(SetupError, match="shared between processes"):
+        run_scenario(sc, quick(emulator="process", out_dir=tmp_path))
 
 
 def test_unknown_bus_is_exit_2(tmp_path):
@@ -251,3 +265,29 @@ def test_lockstep_trace_has_every_cycle_and_fresh_measurements():
     assert r.trace.rows == 500
     assert np.all(r.trace.column("fresh") == 1.0)
     assert r.report["frames"]["missing"] == 0 and r.report["frames"]["rejected"] == 0
+
+
+def test_long_realtime_run_is_prepared_before_enabling():
+    """Regression: a long run's references were computed after ENABLE, which took longer
+    than the watchdog; the DSP faulted before the first command. The watchdog here is
+    60 ms, far above this VM's measured worst wake-up (41 ms), and 1000 s of references
+    take well over that to compute."""
+    stop = threading.Event()
+
+    def progress(k: int, n: int) -> None:
+        if k >= 500:
+            stop.set()
+
+    sc = load_scenario(
+        SC / "glass_plate_contact.yaml",
+        [
+            "mode=realtime",
+            "duration_s=1000",
+            "expect.switch=null",
+            "dsp.watchdog_ms=60",
+            "host.reference_floor_max_s=0.1",
+        ],
+    )
+    rep = run_scenario(sc, quick(stop=stop, progress=progress)).report
+    assert rep["abort_reason"] == "stopped by request", rep["abort_reason"]
+    assert rep["faults"] == []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from hil_bench.cli.common import (
     bus_spec,
     load_all,
 )
+from hil_bench.isolation import ENV_FLAG, IsolationError, run_isolated
 from hil_bench.report import junit_xml, summary, verdict, write_json
 from hil_bench.runner import RunOptions, SetupError, run_scenario
 
@@ -55,6 +57,24 @@ Examples:
     default="thread",
     show_default=True,
     help="Where the firmware runs: in-process, child process, or a real hand on the bus.",
+)
+@click.option(
+    "--hardware",
+    is_flag=True,
+    help="Confirm that --emulator none drives a real hand (motors will move).",
+)
+@click.option(
+    "--isolate",
+    is_flag=True,
+    help="Run the whole bench inside a private network namespace (for udp_multicast).",
+)
+@click.option(
+    "--traffic-log",
+    "traffic_log",
+    type=click.Choice(["log", "asc", "blf", "none"]),
+    default="log",
+    show_default=True,
+    help="Format of the raw CAN traffic log written next to the recording.",
 )
 @click.option(
     "--out",
@@ -110,6 +130,9 @@ def run(
     connect: str | None,
     junit_file: Path | None,
     quiet: bool,
+    hardware: bool,
+    isolate: bool,
+    traffic_log: str,
 ) -> None:
     """Run scenario FILES and judge them by their expectations.
 
@@ -117,6 +140,13 @@ def run(
     'virtual' bus. Exit code 0 when every check passes, 1 when one fails or a run
     aborts, 2 for bad input or set-up, 130 when interrupted (report and recording kept).
     """
+    if isolate and os.environ.get(ENV_FLAG) != "1":
+        argv = [sys.executable, "-m", "hil_bench", *[a for a in sys.argv[1:] if a != "--isolate"]]
+        try:
+            raise SystemExit(run_isolated(argv))
+        except IsolationError as exc:
+            click.echo(f"--isolate: {exc}", err=True)
+            raise SystemExit(EXIT_INPUT) from None
     extra = list(overrides)
     if mode is not None:
         extra.append(f"mode={mode}")
@@ -143,7 +173,11 @@ def run(
             spawn=spawn,
             connect=connect,
             progress=None if quiet else _progress(sc.name),
+            hardware=hardware,
+            canlog=None if traffic_log == "none" else f".{traffic_log}",
         )
+        if emulator == "none":
+            click.echo("real hardware: the scenario's plant: section is ignored", err=True)
         try:
             result = run_scenario(sc, opts)
         except SetupError as exc:
