@@ -35,10 +35,17 @@ class BusSpec:
     args: dict[str, Any] = field(default_factory=dict)
     from_config: bool = False
 
+    @property
+    def effective_channel(self) -> str:
+        """The channel opened: udp_multicast without a group address uses the bench's group."""
+        if self.interface == "udp_multicast" and not (self.channel and self.channel[0].isdigit()):
+            return UDP_MULTICAST_GROUP
+        return self.channel
+
     def describe(self) -> str:
         extra = "".join(f" {k}={v}" for k, v in sorted(self.args.items()))
         rate = f" @ {self.bitrate} bit/s" if self.bitrate else ""
-        return f"{self.interface}:{self.channel}{rate}{extra}"
+        return f"{self.interface}:{self.effective_channel}{rate}{extra}"
 
 
 def parse_bus_arg(text: str) -> tuple[str, Any]:
@@ -89,9 +96,7 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
                 "multicast on a network with other interfaces "
                 f"({', '.join(network_interfaces()) or 'unknown'})"
             )
-        channel = (
-            spec.channel if spec.channel and spec.channel[0].isdigit() else UDP_MULTICAST_GROUP
-        )
+        channel = spec.effective_channel
         kwargs.setdefault("fd", False)
     else:
         channel = spec.channel

@@ -189,3 +189,22 @@ class Hardware:
 
     def close(self) -> None:
         pass
+
+
+class Replayed:
+    """A recorded log standing in for the DSP (``hil_bench.replay``): runs when pumped."""
+
+    pumped = True
+    startup_ms = 0.0
+
+    def __init__(self, source: str) -> None:
+        self.description = f"replay of {source}"
+
+    def pump(self) -> None:
+        pass
+
+    def failure(self) -> str | None:
+        return None
+
+    def close(self) -> None:
+        pass

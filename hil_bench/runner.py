@@ -45,6 +45,7 @@ from hil_bench.peer import (
     Peer,
     Placement,
     ProcessEmulator,
+    Replayed,
     private_virtual_bus,
 )
 from hil_bench.protocol import (
@@ -61,6 +62,7 @@ from hil_bench.protocol import (
     Sender,
     fault_names,
 )
+from hil_bench.replay import ReplayBus, ReplayError
 from hil_bench.scenario import Scenario, reference_arrays
 from hil_bench.trace import COL, COLUMNS, Event, RerunTrace, TraceBuffer
 
@@ -87,6 +89,7 @@ class RunOptions:
     measure_floor: bool = True  # real time: bare sleep loop reference before the run
     hardware: bool = False  # --emulator none drives a real hand: it must be confirmed
     canlog: str | None = ".log"  # traffic log suffix (.log candump, .asc, .blf); None: none
+    replay: Path | None = None  # judge a recorded traffic log instead of a live bus
     stop: threading.Event = field(default_factory=threading.Event)  # set to interrupt
 
 
@@ -159,6 +162,7 @@ class Runner:
         self.skipped = 0
         self.limited = 0
         self.notes: list[str] = []
+        self._replay: ReplayBus | None = None
 
     # -- frames --------------------------------------------------------------------------
     def _handle(self, msg: can.Message) -> None:
@@ -502,6 +506,14 @@ class Runner:
         opt = self.opt
         spec = opt.bus
         peer: Peer
+        if opt.replay is not None:
+            try:
+                rbus = ReplayBus(opt.replay)
+            except ReplayError as exc:
+                raise SetupError(str(exc)) from None
+            self._bus_spec = BusSpec("replay", str(opt.replay))
+            self._replay = rbus
+            return rbus, Replayed(str(opt.replay))
         if opt.emulator == "thread":
             spec = spec or private_virtual_bus()
             self._bus_spec = spec
@@ -778,6 +790,7 @@ class Runner:
                 "notes": self.notes,
             },
             "traffic_log": self.canlog.path.name if self.canlog is not None else None,
+            "replay": self._replay.command_differences() if self._replay is not None else None,
             "stop": self.stop_info,
             "events": [
                 {"t_s": round(e.t_s, 6), "cycle": e.cycle, "kind": e.kind, "text": e.text}

@@ -15,6 +15,8 @@ from firmware_emulator.params import PlantParams
 from hil_bench.clock import SimClock
 from hil_bench.protocol import Receiver, Sender
 
+pytest_plugins = ["pytester"]
+
 
 @dataclass
 class Bench:

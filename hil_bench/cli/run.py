@@ -176,7 +176,7 @@ def run(
             hardware=hardware,
             canlog=None if traffic_log == "none" else f".{traffic_log}",
         )
-        if emulator == "none":
+        if emulator == "none" and hardware:
             click.echo("real hardware: the scenario's plant: section is ignored", err=True)
         try:
             result = run_scenario(sc, opts)

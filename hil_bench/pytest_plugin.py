@@ -1,0 +1,130 @@
+"""A pytest plugin: scenario YAML files are test items, judged by their own expectations.
+
+``pytest scenarios/`` gives one test per scenario. Invalid scenarios fail at
+collection with the validation message; a failing run is reported in the
+bench's terms (the failing checks with value and limit, and the recording).
+Registered under the ``pytest11`` entry point. A YAML file is collected when it
+is a mapping with ``name``, ``duration_s`` and ``reference`` or ``controller``
+keys, so other YAML in a project is left alone.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hil_bench.bus import BusSpec
+from hil_bench.report import summary
+from hil_bench.runner import RunOptions, run_scenario
+from hil_bench.scenario import Scenario, ScenarioError, load_scenario
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    g = parser.getgroup("hil-bench", "hil-bench scenarios")
+    g.addoption("--hil-interface", default=None, help="python-can interface for scenario runs")
+    g.addoption("--hil-channel", default=None, help="python-can channel for scenario runs")
+    g.addoption(
+        "--hil-emulator",
+        default="thread",
+        choices=["thread", "process", "none"],
+        help="where the firmware runs (none: a real hand; implies --hardware)",
+    )
+    g.addoption(
+        "--hil-mode",
+        default=None,
+        choices=["lockstep", "realtime"],
+        help="override every scenario's time mode",
+    )
+    g.addoption(
+        "--hil-duration",
+        type=float,
+        default=None,
+        help="shorten every run to this many seconds (expectations not judged)",
+    )
+    g.addoption("--hil-out", default="runs/pytest", help="folder for reports and recordings")
+
+
+def _looks_like_scenario(path: Path) -> bool:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return path.parent.name == "scenarios"  # a broken file in scenarios/ is an error
+    return (
+        isinstance(data, dict)
+        and "name" in data
+        and "duration_s" in data
+        and ("reference" in data or "controller" in data)
+    )
+
+
+def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> ScenarioFile | None:
+    if file_path.suffix in (".yaml", ".yml") and _looks_like_scenario(file_path):
+        return ScenarioFile.from_parent(parent, path=file_path)
+    return None
+
+
+class ScenarioFile(pytest.File):
+    def collect(self) -> Iterator[ScenarioItem]:
+        mode = self.config.getoption("--hil-mode")
+        overrides = [f"mode={mode}"] if mode else []
+        try:
+            sc = load_scenario(self.path, overrides)
+        except ScenarioError as exc:
+            raise self.CollectError(str(exc)) from None
+        yield ScenarioItem.from_parent(self, name=sc.name, scenario=sc)
+
+
+class ScenarioFailure(Exception):
+    def __init__(self, report: dict[str, Any], run_dir: Path) -> None:
+        super().__init__(report["scenario"])
+        self.report = report
+        self.run_dir = run_dir
+
+
+class ScenarioItem(pytest.Item):
+    def __init__(self, *, scenario: Scenario, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.scenario = scenario
+
+    def runtest(self) -> None:
+        cfg = self.config
+        iface, chan = cfg.getoption("--hil-interface"), cfg.getoption("--hil-channel")
+        bus = BusSpec(iface or "virtual", chan or "hil-bench") if (iface or chan) else None
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir = Path(cfg.getoption("--hil-out")) / f"{stamp}-{self.scenario.name}"
+        emulator = cfg.getoption("--hil-emulator")
+        result = run_scenario(
+            self.scenario,
+            RunOptions(
+                out_dir=run_dir,
+                emulator=emulator,
+                bus=bus,
+                hardware=emulator == "none",
+                duration_s=cfg.getoption("--hil-duration"),
+                handle_sigint=False,
+            ),
+        )
+        if not result.passed:
+            raise ScenarioFailure(result.report, run_dir)
+
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
+        if isinstance(excinfo.value, ScenarioFailure):
+            rep, run_dir = excinfo.value.report, excinfo.value.run_dir
+            bad = [c for c in rep["checks"] if c.get("judged", True) and not c["passed"]]
+            lines = [f"scenario {rep['scenario']} failed"]
+            if rep.get("abort_reason"):
+                lines.append(f"  aborted: {rep['abort_reason']}")
+            lines += [f"  {c['name']}: {c['value']} (limit {c['limit']})" for c in bad]
+            lines.append(f"  recording: {run_dir / 'trace.rrd'}")
+            lines.append("")
+            lines.append(summary(rep, run_dir))
+            return "\n".join(lines)
+        return str(super().repr_failure(excinfo))
+
+    def reportinfo(self) -> tuple[Path, int, str]:
+        return self.path, 0, f"scenario {self.name}"
