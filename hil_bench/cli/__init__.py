@@ -10,9 +10,12 @@ from __future__ import annotations
 import click
 
 from hil_bench import __version__
+from hil_bench.cli.compare import compare
 from hil_bench.cli.dbc import dbc
 from hil_bench.cli.listing import list_scenarios
+from hil_bench.cli.replay import replay
 from hil_bench.cli.run import run
+from hil_bench.cli.sweep import sweep
 from hil_bench.cli.validate import validate
 
 
@@ -35,3 +38,6 @@ main.add_command(run)
 main.add_command(validate)
 main.add_command(list_scenarios)
 main.add_command(dbc)
+main.add_command(replay)
+main.add_command(compare)
+main.add_command(sweep)

@@ -1,0 +1,152 @@
+"""``hil-bench compare``: the paper's experiment, Controller 1 vs Controller 2, as one command."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import shlex
+from pathlib import Path
+from typing import Any
+
+import click
+
+from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED
+from hil_bench.compare import CONTROLLERS, console_text, run_compare
+from hil_bench.scenario import ScenarioError
+from hil_bench.sweep import ExecutorError
+
+
+def _progress(done: int, total: int, rec: dict[str, Any]) -> None:
+    w = len(str(total))
+    what = rec.get("error") or rec["verdict"]
+    click.echo(
+        f"[{done:>{w}}/{total}] {rec['label']} seed {rec['values']['seed']} -> {what}", err=True
+    )
+
+
+def _command(scenario: Path, seeds: int, overrides: tuple[str, ...], ablation: bool) -> str:
+    parts = ["hil-bench", "compare", str(scenario)]
+    if seeds != 1:
+        parts += ["--seeds", str(seeds)]
+    for o in overrides:
+        parts += ["--set", o]
+    if not ablation:
+        parts.append("--no-ablation")
+    return shlex.join(parts)
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  hil-bench compare scenarios/glass_plate_contact.yaml
+  hil-bench compare scenarios/glass_plate_contact.yaml --seeds 5 --out runs/compare
+  hil-bench compare scenarios/glass_plate_contact.yaml --set plant.plate.stiffness_nmm_per_deg=3000
+  hil-bench compare scenarios/stiff_plate.yaml --no-ablation --workers 1
+"""
+)
+@click.argument("scenario", type=click.Path(path_type=Path))
+@click.option(
+    "--seeds",
+    type=click.IntRange(min=1, max=1000),
+    default=1,
+    show_default=True,
+    help="Repeat over this many seeds (scenario seed, +1, ...): mean ± std.",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder for compare.json, compare.md, compare.png and compare.rrd "
+    "(default: runs/<time>-compare-<scenario>).",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Local worker processes (default: the number of cores; 1 = serial).",
+)
+@click.option(
+    "--dask",
+    "dask_address",
+    default=None,
+    metavar="ADDRESS|local",
+    help="Run the runs on a Dask cluster, or 'local' (needs the 'dask' extra).",
+)
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override a scenario key for both controllers. Repeatable.",
+)
+@click.option(
+    "--ablation/--no-ablation",
+    default=True,
+    show_default=True,
+    help="Also run the ablation (Controller 1 + each ingredient alone, + all).",
+)
+@click.option("--strict", is_flag=True, help="Exit 1 when a claim of the paper is not reproduced.")
+@click.option("-q", "--quiet", is_flag=True, help="No per-run progress lines.")
+def compare(
+    scenario: Path,
+    seeds: int,
+    out_dir: Path | None,
+    workers: int | None,
+    dask_address: str | None,
+    overrides: tuple[str, ...],
+    ablation: bool,
+    strict: bool,
+    quiet: bool,
+) -> None:
+    """Run Controller 1 (conventional) and Controller 2 (hybrid) on SCENARIO and
+    compare them with the paper's table and claims.
+
+    Both run in lock-step on the same plant and seed. The claims' tolerances are
+    fixed in hil_bench.compare ('about 75 %' = 65-85 %, 'nearly 50 %' = 40-60 %).
+    A claim the emulation does not reproduce is a finding, reported plainly; the
+    exit code is 0 unless a run failed to complete (1) or --strict is given.
+    """
+    if out_dir is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path("runs") / f"{stamp}-compare-{scenario.stem}"
+    try:
+        result = run_compare(
+            scenario,
+            seeds=seeds,
+            base_overrides=overrides,
+            ablation=ablation,
+            out_dir=out_dir,
+            workers=workers,
+            dask=dask_address,
+            command=_command(scenario, seeds, overrides, ablation),
+            progress=None if quiet else _progress,
+        )
+    except ScenarioError as exc:
+        click.echo(str(exc), err=True)
+        raise SystemExit(EXIT_INPUT) from None
+    except ExecutorError as exc:
+        click.echo(str(exc), err=True)
+        raise SystemExit(EXIT_INPUT) from None
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    doc = result.document
+    click.echo(console_text(doc))
+    click.echo("")
+    for kind, path in result.outputs.items():
+        click.echo(f"{kind}: {path}")
+    broken = [
+        r
+        for r in result.records
+        if r["label"] in CONTROLLERS and (r.get("error") or r.get("aborted"))
+    ]
+    for r in broken:
+        click.echo(
+            f"run {r['label']} seed {r['values']['seed']} did not complete: "
+            f"{r.get('error') or r.get('abort_reason')}",
+            err=True,
+        )
+    if broken:
+        raise SystemExit(EXIT_FAIL)
+    if strict and not all(c["reproduced"] for c in doc["claims"]):
+        raise SystemExit(EXIT_FAIL)

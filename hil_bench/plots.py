@@ -1,0 +1,249 @@
+"""Figures for ``compare`` and ``sweep`` (matplotlib, Agg canvas, no pyplot state).
+
+Each function builds its own ``Figure`` on an Agg canvas and writes a PNG, so it
+is safe from threads and needs no display.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from hil_bench.trace import TraceBuffer
+
+if TYPE_CHECKING:
+    from hil_bench.sweep import Axis, SweepResult
+
+Array = npt.NDArray[np.float64]
+
+#: Verdict -> (colour, one-letter cell label).
+VERDICT_STYLE: dict[str, tuple[str, str]] = {
+    "stable": ("#4caf50", "S"),
+    "oscillating": ("#ff9800", "O"),
+    "contact_lost": ("#7e57c2", "L"),
+    "fault": ("#e53935", "F"),
+    "no_contact": ("#bdbdbd", "N"),
+    "undetermined": ("#eeeeee", "?"),
+    "error": ("#212121", "E"),
+}
+RUN_STYLE = {
+    "controller1": ("#d62728", "Controller 1 (conventional)"),
+    "controller2": ("#1f77b4", "Controller 2 (hybrid)"),
+}
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def compare_figure(
+    runs: dict[str, TraceBuffer],
+    switch_t_s: dict[str, float | None],
+    *,
+    target_nmm: float,
+    title: str,
+    path: Path,
+) -> Path:
+    """Flexion torque vs target (switch marked), abduction position error, actuator commands."""
+    fig = Figure(figsize=(10, 9), layout="constrained")
+    ax_t, ax_e, ax_u = fig.subplots(3, 1, sharex=True)
+    for name, buf in runs.items():
+        colour, label = RUN_STYLE.get(name, ("#555555", name))
+        t = buf.column("t_s")
+        ax_t.plot(t, buf.column("text2_nmm"), color=colour, lw=1.0, label=f"{label}: T_ext")
+        ax_t.plot(t, buf.column("td2_nmm"), color=colour, lw=0.8, ls=":", label=f"{label}: T_d")
+        ts = switch_t_s.get(name)
+        if ts is not None:
+            for ax in (ax_t, ax_e, ax_u):
+                ax.axvline(
+                    ts,
+                    color=colour,
+                    lw=0.8,
+                    ls="--",
+                    label=f"{label}: switch at {ts:.3f} s" if ax is ax_t else None,
+                )
+        ax_e.plot(
+            t,
+            buf.column("ref_pos1_deg") - buf.column("pos1_deg"),
+            color=colour,
+            lw=1.0,
+            label=label,
+        )
+        ax_u.plot(t, buf.column("cmd1_nmm"), color=colour, lw=1.0, label=f"{label}: actuator 1")
+        ax_u.plot(
+            t, buf.column("cmd2_nmm"), color=colour, lw=1.0, ls="--", label=f"{label}: actuator 2"
+        )
+    ax_t.axhline(target_nmm, color="black", lw=0.8, label=f"target {target_nmm:g} N·mm")
+    ax_t.set_ylabel("flexion external torque [N·mm]")
+    ax_t.set_title("Joint 2 (flexion): external torque against the target")
+    ax_e.set_ylabel("θ1,d − θ1 [deg]")
+    ax_e.set_title("Joint 1 (abduction): position error")
+    ax_u.set_ylabel("command [N·mm]")
+    ax_u.set_title("Actuator commands")
+    ax_u.set_xlabel("time [s]")
+    for ax in (ax_t, ax_e, ax_u):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _edges(values: Sequence[float], log: bool) -> Array:
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 1:
+        return np.array([v[0] / 1.5, v[0] * 1.5]) if log else np.array([v[0] - 0.5, v[0] + 0.5])
+    if log:
+        mids = np.sqrt(v[:-1] * v[1:])
+        return np.concatenate([[v[0] ** 2 / mids[0]], mids, [v[-1] ** 2 / mids[-1]]])
+    mids = (v[:-1] + v[1:]) / 2
+    return np.concatenate([[2 * v[0] - mids[0]], mids, [2 * v[-1] - mids[-1]]])
+
+
+def _axis_coords(axis: Axis) -> tuple[Array, bool, list[str] | None]:
+    """Cell edges, log scale?, categorical tick labels."""
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in axis.values)
+    if axis.spacing == "list" or not numeric:
+        if numeric and sorted(axis.values) == list(axis.values) and len(axis.values) > 1:
+            return _edges([float(v) for v in axis.values], False), False, None
+        cells = np.arange(len(axis.values) + 1, dtype=np.float64) - 0.5
+        return cells, False, [str(v) for v in axis.values]
+    log = axis.spacing == "log10"
+    return _edges([float(v) for v in axis.values], log), log, None
+
+
+def _legend(ax: Axes, verdicts: set[str]) -> None:
+    lines, _ = ax.get_legend_handles_labels()
+    handles: list[Any] = [
+        Patch(facecolor=VERDICT_STYLE[v][0], label=f"{VERDICT_STYLE[v][1]} {v}")
+        for v in VERDICT_STYLE
+        if v in verdicts
+    ]
+    ax.legend(handles=handles + lines, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+
+
+def sweep_figure(result: SweepResult, path: Path) -> Path | None:
+    """A verdict heat map (2 axes, with the paper's bound for K_e × K_fi) or strip (1 axis)."""
+    from hil_bench.sweep import KFI_KEY
+
+    axes = result.axes
+    by_index = {int(r["index"]): r for r in result.records}
+    names = list(VERDICT_STYLE)
+    cmap = ListedColormap([VERDICT_STYLE[v][0] for v in names])
+    fig = Figure(figsize=(9, 6), layout="constrained")
+    ax = fig.subplots()
+    seen = {str(r["verdict"]) for r in result.records}
+    title = f"{result.scenario}: stability verdicts ({len(result.records)}/{result.total} runs)"
+    if len(axes) == 1:
+        a = axes[0]
+        xe, log, cats = _axis_coords(a)
+        grid = np.full((1, len(a.values)), np.nan)
+        for i in range(len(a.values)):
+            r = by_index.get(i)
+            if r is not None:
+                grid[0, i] = names.index(r["verdict"])
+        ax.pcolormesh(
+            xe,
+            [0, 1],
+            np.ma.masked_invalid(grid),
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(names) - 0.5,
+            edgecolors="white",
+            linewidth=0.5,
+        )
+        if log:
+            ax.set_xscale("log")
+        if cats is not None:
+            ax.set_xticks(range(len(cats)), cats)
+        ax.set_yticks([])
+        ax.set_xlabel(a.key)
+    elif len(axes) == 2:
+        if result.stability is not None and axes[0].key == KFI_KEY:
+            ax_x, ax_y, transpose = axes[1], axes[0], True
+        else:
+            ax_x, ax_y, transpose = axes[0], axes[1], False
+        xe, xlog, xcats = _axis_coords(ax_x)
+        ye, ylog, ycats = _axis_coords(ax_y)
+        nx, ny = len(ax_x.values), len(ax_y.values)
+        grid = np.full((ny, nx), np.nan)
+        labels: dict[tuple[int, int], str] = {}
+        for i0 in range(len(axes[0].values)):
+            for i1 in range(len(axes[1].values)):
+                r = by_index.get(i0 * len(axes[1].values) + i1)
+                if r is None:
+                    continue
+                ix, iy = (i0, i1) if not transpose else (i1, i0)
+                grid[iy, ix] = names.index(r["verdict"])
+                labels[(ix, iy)] = VERDICT_STYLE[r["verdict"]][1]
+        ax.pcolormesh(
+            xe,
+            ye,
+            np.ma.masked_invalid(grid),
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(names) - 0.5,
+            edgecolors="white",
+            linewidth=0.5,
+        )
+        if xlog:
+            ax.set_xscale("log")
+        if ylog:
+            ax.set_yscale("log")
+        if xcats is not None:
+            ax.set_xticks(range(len(xcats)), xcats)
+        if ycats is not None:
+            ax.set_yticks(range(len(ycats)), ycats)
+        xc = np.sqrt(xe[:-1] * xe[1:]) if xlog else (xe[:-1] + xe[1:]) / 2
+        yc = np.sqrt(ye[:-1] * ye[1:]) if ylog else (ye[:-1] + ye[1:]) / 2
+        if nx * ny <= 400:
+            for (ix, iy), text in labels.items():
+                ax.text(xc[ix], yc[iy], text, ha="center", va="center", fontsize=7)
+        ax.set_xlabel(ax_x.key)
+        ax.set_ylabel(ax_y.key)
+        st = result.stability
+        if st is not None:
+            tau = st.get("tau")
+            if tau:
+                kx = np.geomspace(xe[0], xe[-1], 200) if xlog else np.linspace(xe[0], xe[-1], 200)
+                how = "fitted" if "fitted" in str(st.get("tau_source")) else "given"
+                ax.plot(
+                    kx,
+                    2.0 / (kx * tau),
+                    color="black",
+                    lw=1.6,
+                    label=f"paper's bound K_fi = 2/(K_e·τ)\nτ = {tau:.3g} deg/(N·mm), {how}",
+                )
+            ax.axhline(1.0, color="black", lw=0.8, ls=":", label="schema cap K_fi ≤ 1")
+            ax.set_xlim(xe[0], xe[-1])
+            ax.set_ylim(ye[0], ye[-1])
+            agreement = st.get("agreement")
+            ind = (st.get("ke_independent") or {}).get("agreement")
+            if agreement is not None:
+                title += (
+                    f"\nbound agrees with {100 * agreement:.0f} % of {st['cells_judged']} cells"
+                )
+                title += (
+                    f"; K_e-independent K_fi limit {100 * (ind or 0):.0f} %, "
+                    f"'all stable' {100 * (st.get('baseline_all_stable') or 0):.0f} %"
+                )
+            elif st.get("note"):
+                title += f"\n{st['note']}"
+            ax.set_xlabel("K_e = plant.plate.stiffness_nmm_per_deg [N·mm/deg]")
+            ax.set_ylabel("K_fi = controller.gains.kfi_per_sample [per sample]")
+    else:
+        return None
+    _legend(ax, seen)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
