@@ -14,19 +14,42 @@ value in 6.5 µs, and the tests check the two agree), because six CRCs per
 transmit counters; a ``Receiver`` owns the receive counters and classifies every
 frame. Neither ever raises on bad input: a bad frame is a status, not an
 exception, so garbage on the bus cannot crash either side.
+
+cantools parses the DBC and stays the reference, but it does not pack the
+frames on the cycle path: ``Message.encode``/``decode`` cost 5-8 µs a frame
+(signal dicts, range checks, bitstruct), and the lock-step loop handles six
+frames per 1 ms cycle against a 100 µs budget. ``Contract`` therefore compiles,
+once per message, a packer and an unpacker from cantools' own signal objects
+(start bit, length, signedness, scale, offset, range) that do the same
+arithmetic as cantools on one Python ``int``: ``round((v - offset) / scale)``
+(Python's round-half-even, as cantools uses), masked and shifted, then
+``int.to_bytes(dlc, "little")``; decoding shifts, masks, sign-extends and
+computes ``raw * scale + offset``. Only what is reproduced exactly is compiled:
+a message with big-endian, float or multiplexed signals, a conversion other
+than identity or linear, or signals the bench does not map stays on cantools
+(``Contract._fallbacks`` says why), so the fast path cannot silently mis-pack.
+The tests check the two paths byte for byte and value for value.
 """
 
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
+import itertools
+import linecache
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import anycrc
 import can
 import cantools
+from cantools.database.conversion import (
+    BaseConversion,
+    IdentityConversion,
+    LinearConversion,
+    NamedSignalConversion,
+)
 
 Pair = tuple[float, float]
 
@@ -175,8 +198,285 @@ class Received:
     timestamp: float = 0.0
 
 
+# -- compiled codec -----------------------------------------------------------
+
+#: ``pack(sender, *values) -> payload int`` (CRC byte left zero); see ``_MessageCodec.packer``.
+_Pack = Callable[..., int]
+#: ``unpack(payload int) -> values``; see ``_MessageCodec.unpacker``.
+_Unpack = Callable[[int], tuple[Any, ...]]
+
+
+class _Unsupported(ValueError):
+    """A DBC feature the compiled codec cannot reproduce exactly: the message stays on cantools."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """One signal as cantools packs it: payload bits ``start .. start+length-1`` (Intel order).
+
+    ``scale`` and ``offset`` are cantools' own objects (an ``int`` stays an
+    ``int``), so the compiled arithmetic gives results of the same value and
+    type as cantools'.
+    """
+
+    name: str
+    start: int
+    length: int
+    signed: bool
+    linear: bool  # False: identity conversion, the raw value is the physical value
+    scale: float
+    offset: float
+    minimum: float | None
+    maximum: float | None
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+    def raw_fits(self, raw: int) -> bool:
+        """Whether bitstruct would pack ``raw`` without an ``OverflowError``."""
+        lo = -(1 << (self.length - 1)) if self.signed else 0
+        return lo <= raw <= lo + self.mask
+
+    def to_raw(self, value: float) -> int:
+        """cantools' ``numeric_scaled_to_raw`` for this conversion."""
+        return round((value - self.offset) / self.scale) if self.linear else round(value)
+
+
+def _layout(signal: cantools.database.can.Signal) -> _Layout:
+    """The layout of ``signal``, or ``_Unsupported`` if the compiled codec cannot match cantools."""
+    name = signal.name
+    conv = signal.conversion
+    if signal.byte_order != "little_endian":
+        raise _Unsupported(f"signal {name}: big-endian (Motorola) byte order")
+    if conv.is_float:
+        raise _Unsupported(f"signal {name}: IEEE float")
+    if signal.is_multiplexer or signal.multiplexer_ids is not None:
+        raise _Unsupported(f"signal {name}: multiplexed")
+    kind = type(conv)
+    if kind is NamedSignalConversion:
+        # Choices change nothing with decode_choices=False: cantools delegates to the
+        # conversion its factory picks for (scale, offset); pick it the same way.
+        kind = type(BaseConversion.factory(scale=conv.scale, offset=conv.offset))
+    if kind is IdentityConversion:
+        linear = False
+    elif kind is LinearConversion and conv.scale != 0:
+        linear = True
+    else:  # LinearIntegerConversion rounds through divmod; not worth a second code path
+        raise _Unsupported(f"signal {name}: {kind.__name__} scaling")
+    if signal.length < 1:
+        raise _Unsupported(f"signal {name}: length {signal.length}")
+    return _Layout(
+        name,
+        int(signal.start),
+        int(signal.length),
+        bool(signal.is_signed),
+        linear,
+        conv.scale,
+        conv.offset,
+        signal.minimum,
+        signal.maximum,
+    )
+
+
+def _overflow(name: str, raw: int) -> None:
+    """Raise what cantools (bitstruct) raises for a raw value wider than its signal."""
+    raise OverflowError(f"signal {name}: raw value {raw} out of range")
+
+
+_compiled_count = itertools.count()
+
+
+def _compile(
+    title: str, params: Sequence[str], body: Sequence[str], consts: dict[str, Any]
+) -> Callable[..., Any]:
+    """Compile ``def fn(*params): body`` with ``consts`` bound as closure variables.
+
+    Generated code, because a generic loop over per-signal tuples spends more
+    time interpreting the loop than packing (≈1.2 µs against ≈0.5 µs for an
+    ACTUATOR_CMD). The source holds only generated names (``v0``, ``s0``, ...)
+    and integer literals computed here; every DBC-derived value, names and
+    floats included, is passed in ``consts``, so no DBC text is ever executed.
+    The source is registered with ``linecache`` so tracebacks show it.
+    """
+    lines = [f"def _make({', '.join(consts)}):", f"    def fn({', '.join(params)}):"]
+    lines += [f"        {line}" for line in body]
+    lines.append("    return fn")
+    source = "\n".join(lines) + "\n"
+    filename = f"<hil_bench.protocol {title} #{next(_compiled_count)}>"
+    namespace: dict[str, Any] = {
+        "__builtins__": {},
+        "round": round,
+        "int": int,
+        "float": float,
+        "_overflow": _overflow,
+    }
+    exec(compile(source, filename, "exec"), namespace)
+    linecache.cache[filename] = (len(source), None, source.splitlines(True), filename)
+    fn: Callable[..., Any] = namespace["_make"](**consts)
+    fn.__qualname__ = fn.__name__ = title.replace(" ", "_").replace(".", "_")
+    return fn
+
+
+class _MessageCodec:
+    """One message's signal layouts, checked once, and compilers for its packers.
+
+    Raises ``_Unsupported`` for anything whose bytes could differ from
+    cantools': containers, multiplexing, big-endian or float signals,
+    LinearInteger scaling, signals outside the payload or overlapping.
+    """
+
+    def __init__(self, message: cantools.database.can.Message) -> None:
+        self.name: str = message.name
+        if message.is_container:
+            raise _Unsupported(f"{self.name}: container message")
+        if message.is_multiplexed():
+            raise _Unsupported(f"{self.name}: multiplexed message")
+        self.length: int = int(message.length)
+        self.signals: dict[str, _Layout] = {}
+        used = 0
+        for signal in message.signals:
+            lay = _layout(signal)
+            bits = lay.mask << lay.start
+            if lay.start < 0 or lay.start + lay.length > 8 * self.length:
+                raise _Unsupported(
+                    f"{self.name}.{lay.name}: outside the {self.length}-byte payload"
+                )
+            if used & bits:
+                raise _Unsupported(f"{self.name}.{lay.name}: overlaps another signal")
+            used |= bits
+            self.signals[lay.name] = lay
+
+    def _get(self, name: str) -> _Layout:
+        lay = self.signals.get(name)
+        if lay is None:
+            raise _Unsupported(f"{self.name}: no signal {name}")
+        return lay
+
+    def packer(
+        self, names: Sequence[str], clamped: Collection[str], zero: Collection[str]
+    ) -> _Pack:
+        """Compile ``pack(sender, v0, v1, ...)`` for the signals ``names``, in that order.
+
+        It returns the payload as a little-endian ``int``, exactly as
+        ``message.encode(dict(zip(names, values)) | {z: 0 for z in zero},
+        strict=False)`` packs it. Signals in ``clamped`` are first clamped to
+        their DBC range, counting each clamp in ``sender.clamped`` at once (as
+        ``Sender._r`` does), all before any rounding; then rounded with
+        cantools' arithmetic. Their range must fit the raw width, so they
+        need no overflow check. Every other value must be a Python ``int``
+        (the callers make sure of it): it goes through the same scaling and
+        raises ``OverflowError`` where bitstruct would.
+        """
+        if set(names) | set(zero) != set(self.signals) or len(set(names)) != len(names):
+            raise _Unsupported(
+                f"{self.name}: signals {sorted(self.signals)} are not the mapped ones"
+            )
+        clamp_lines: list[str] = []
+        check_lines: list[str] = []
+        terms: list[str] = []
+        consts: dict[str, Any] = {}
+        for i, name in enumerate(names):
+            lay = self._get(name)
+            v = f"v{i}"
+            if lay.linear:
+                consts[f"s{i}"] = lay.scale
+                # ``v - 0`` is ``v`` for every float and int (even -0.0), so skip it.
+                scaled = f"{v} / s{i}"
+                if lay.offset != 0:
+                    consts[f"o{i}"] = lay.offset
+                    scaled = f"({v} - o{i}) / s{i}"
+                raw = f"round({scaled})"
+            else:
+                raw = f"round({v})" if name in clamped else v
+            if name in clamped:
+                if lay.minimum is None or lay.maximum is None:
+                    raise _Unsupported(f"{self.name}.{name}: clamped but has no DBC range")
+                lo, hi = float(lay.minimum), float(lay.maximum)
+                if not (lay.raw_fits(lay.to_raw(lo)) and lay.raw_fits(lay.to_raw(hi))):
+                    raise _Unsupported(f"{self.name}.{name}: DBC range wider than the raw width")
+                consts[f"lo{i}"], consts[f"hi{i}"] = lo, hi
+                clamp_lines += [
+                    f"if {v} < lo{i}:",
+                    f"    {v} = lo{i}",
+                    "    sender.clamped += 1",
+                    f"elif {v} > hi{i}:",
+                    f"    {v} = hi{i}",
+                    "    sender.clamped += 1",
+                ]
+            else:
+                if raw != v:
+                    check_lines.append(f"r{i} = {raw}")
+                    raw = f"r{i}"
+                half = 1 << (lay.length - 1) if lay.signed else 0
+                offset_raw = f"({raw} + {half})" if half else raw
+                consts[f"n{i}"] = name
+                check_lines += [f"if {offset_raw} >> {lay.length}:", f"    _overflow(n{i}, {raw})"]
+            field = f"({raw} & {lay.mask})" if lay.signed else raw
+            terms.append(f"{field} << {lay.start}" if lay.start else field)
+        body = [*clamp_lines, *check_lines, f"return {' | '.join(terms) or '0'}"]
+        return _compile(
+            f"{self.name}.pack", ["sender", *(f"v{i}" for i in range(len(names)))], body, consts
+        )
+
+    def unpacker(self, outputs: Sequence[tuple[str, type[int] | type[float] | None]]) -> _Unpack:
+        """Compile ``unpack(x)``: the values of the signals ``outputs`` from payload int ``x``.
+
+        Each value equals ``message.decode(data, decode_choices=False)[name]``
+        (``raw * scale + offset``, or the raw int for an identity conversion),
+        then converted with ``int``/``float`` if that type is asked for and the
+        value is not already of it.
+        """
+        exprs: list[str] = []
+        consts: dict[str, Any] = {}
+        top = 8 * self.length
+        for i, (name, want) in enumerate(outputs):
+            lay = self._get(name)
+            field = f"(x >> {lay.start})" if lay.start else "x"
+            if lay.start + lay.length < top:
+                field = f"({field} & {lay.mask})"
+            if lay.signed:
+                half = 1 << (lay.length - 1)
+                field = f"(({field} ^ {half}) - {half})"
+            if lay.linear:
+                consts[f"s{i}"] = lay.scale
+                value = f"{field} * s{i}"
+                # ``+ 0`` only matters for raw 0 times a negative scale (-0.0 + 0 is 0.0).
+                if lay.offset != 0 or lay.scale < 0:
+                    consts[f"o{i}"] = lay.offset
+                    value = f"{value} + o{i}"
+                # A LinearConversion has a float scale or offset, so its results are floats.
+                is_int = isinstance(lay.scale, int) and isinstance(lay.offset, int)
+            else:
+                value, is_int = field, True
+            if want is float and is_int:
+                value = f"float({value})"
+            elif want is int and not is_int:
+                value = f"int({value})"
+            exprs.append(value)
+        body = [f"return ({', '.join(exprs)},)" if exprs else "return ()"]
+        return _compile(f"{self.name}.unpack", ["x"], body, consts)
+
+
+def _require_profile2(codec: _MessageCodec) -> None:
+    """The E2E fields where the fast path puts them: CRC in byte 0, counter in bits 8..11."""
+    for name, start, length in (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4)):
+        lay = codec.signals.get(name)
+        if lay is None or (lay.start, lay.length, lay.signed, lay.linear) != (
+            start,
+            length,
+            False,
+            False,
+        ):
+            raise _Unsupported(f"{codec.name}: {name} is not at {start}|{length}@1+ (profile 2)")
+
+
 class Contract:
-    """The DBC loaded once: messages by name and id, their E2E data IDs, senders."""
+    """The DBC loaded once: messages by name and id, their E2E data IDs, senders.
+
+    Also compiles the fast codec of every frame type (see the module docstring);
+    ``_fallbacks`` names the messages left on cantools, with the reason.
+    """
 
     def __init__(self, path: Path | str = DBC_PATH) -> None:
         self.path = Path(path)
@@ -194,6 +494,21 @@ class Contract:
         missing = set(self.type_by_name) - set(self.by_name)
         if missing:
             raise ValueError(f"{self.path}: DBC lacks messages {sorted(missing)}")
+        self._fallbacks: dict[str, str] = {}
+        self._compiled: dict[type[Frame], tuple[_Pack, _Unpack]] = {}
+        for t in FRAME_TYPES:
+            m = self.by_name[t.MESSAGE]
+            _, names, clamped = _ENCODE_SPECS[t]
+            _, outputs = _DECODE_SPECS[t]
+            try:
+                codec = _MessageCodec(m)
+                _require_profile2(codec)
+                pack = codec.packer(names, clamped, zero=("E2E_CRC",))
+                unpack = codec.unpacker(outputs)
+            except _Unsupported as e:
+                self._fallbacks[m.name] = str(e)
+                continue
+            self._compiled[t] = (pack, unpack)
 
     def frame_id(self, frame_type: type[Frame]) -> int:
         return int(self.by_name[frame_type.MESSAGE].frame_id)
@@ -209,6 +524,7 @@ class Contract:
 
 
 _CRC8_AUTOSAR = anycrc.Model("CRC8-AUTOSAR")
+_crc8: Callable[[bytes], int] = _CRC8_AUTOSAR.calc
 _CONTRACT: Contract | None = None
 
 
@@ -226,6 +542,12 @@ def _clamp(value: float, lo: float, hi: float) -> tuple[float, bool]:
     if value > hi:
         return hi, True
     return value, False
+
+
+#: ``glue(frame, counter, sender, packer) -> payload int``; bytes 1.. are used, byte 0 is the CRC's.
+_EncodeGlue = Callable[[Any, int, "Sender", Any], int]
+#: ``glue(payload int, counter, unpacker) -> frame``; raises if the payload is no valid frame.
+_DecodeGlue = Callable[[int, int, Any], "Frame"]
 
 
 class Sender:
@@ -255,6 +577,14 @@ class Sender:
             DspStatus: self._status_signals,
             DspControl: self._control_signals,
         }
+        # Per type: (id, DLC, data ID, shift of the data-ID byte after bytes 1.., glue, packer).
+        self._plans: dict[type[Frame], tuple[int, int, int, int, _EncodeGlue, Any]] = {}
+        for t, m in self._messages.items():
+            compiled = c._compiled.get(t)
+            glue: _EncodeGlue = _ENCODE_SPECS[t][0] if compiled else _encode_with_cantools
+            packer: Any = compiled[0] if compiled else m
+            fid = m.frame_id
+            self._plans[t] = (fid, m.length, c.data_id[fid], 8 * (m.length - 1), glue, packer)
 
     def last_counter(self, frame_type: type[Frame]) -> int:
         """The counter used by the last frame of this type (-1 before the first)."""
@@ -269,6 +599,9 @@ class Sender:
         if hit:
             self.clamped += 1
         return v
+
+    # The signal dicts below feed cantools: the reference path (``_encode_cantools``),
+    # and the fallback for a message the compiled codec does not support.
 
     def _cmd_signals(self, f: ActuatorCommand) -> dict[str, float]:
         t = ActuatorCommand
@@ -319,6 +652,19 @@ class Sender:
 
     def encode(self, frame: Frame, *, counter: int | None = None) -> can.Message:
         """Encode ``frame`` with the next alive counter (or a forced one) and its CRC."""
+        fid, length, data_id, id_shift, glue, packer = self._plans[type(frame)]
+        if counter is None:
+            counter = self._counters.get(fid, 0)
+            self._counters[fid] = (counter + 1) & 0xF
+        else:
+            counter = int(counter & 0xF)  # a Python int, whatever int-like was forced
+        body = glue(frame, counter, self, packer) >> 8  # bytes 1..
+        crc = _crc8((body | ((data_id + counter) & 0xFF) << id_shift).to_bytes(length, "little"))
+        data = (body << 8 | crc).to_bytes(length, "little")
+        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=False)
+
+    def _encode_cantools(self, frame: Frame, *, counter: int | None = None) -> can.Message:
+        """``encode`` entirely through cantools, as before the compiled codec: the reference."""
         t = type(frame)
         message = self._messages[t]
         fid = message.frame_id
@@ -332,6 +678,16 @@ class Sender:
         payload = bytearray(message.encode(signals, scaling=True, strict=False))
         payload[0] = self.contract.crc(fid, payload, counter)
         return can.Message(arbitration_id=fid, data=payload, is_extended_id=False, is_fd=False)
+
+
+def _encode_with_cantools(
+    frame: Frame, counter: int, sender: Sender, message: cantools.database.can.Message
+) -> int:
+    """Encode glue for a message left on cantools: the signal dict and ``Message.encode``."""
+    signals = sender._signals[type(frame)](frame)
+    signals["E2E_CRC"] = 0
+    signals["E2E_Counter"] = counter
+    return int.from_bytes(message.encode(signals, scaling=True, strict=False), "little")
 
 
 class Receiver:
@@ -361,6 +717,18 @@ class Receiver:
             c.frame_id(DspStatus): _dec_status,
             c.frame_id(DspControl): _dec_control,
         }
+        # Per accepted id: (DLC, data ID, shift of the data-ID byte after bytes 1.., glue, unpack).
+        self._plans: dict[int, tuple[int, int, int, _DecodeGlue, Any]] = {}
+        for fid, m in self._accepts.items():
+            t = c.type_by_name.get(m.name)
+            compiled = c._compiled.get(t) if t is not None else None
+            glue: _DecodeGlue
+            unpacker: Any
+            if t is not None and compiled is not None:
+                glue, unpacker = _DECODE_SPECS[t][0], compiled[1]
+            else:
+                glue, unpacker = _decode_with_cantools, (m, self._decoders.get(fid))
+            self._plans[fid] = (m.length, c.data_id[fid], 8 * (m.length - 1), glue, unpacker)
 
     @property
     def rejected(self) -> int:
@@ -382,6 +750,42 @@ class Receiver:
 
     def receive(self, msg: can.Message) -> Received:
         """Classify and decode one frame; never raises."""
+        fid = msg.arbitration_id
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
+            return self._result(Check.BAD_FRAME, msg)
+        plan = self._plans.get(fid)
+        if plan is None:
+            return self._result(Check.NOT_FOR_US if fid in self._own else Check.UNKNOWN_ID, msg)
+        length, data_id, id_shift, glue, unpacker = plan
+        data = msg.data
+        if len(data) != length:
+            return self._result(Check.BAD_DLC, msg)
+        x = int.from_bytes(data, "little")
+        body = x >> 8  # bytes 1..
+        counter = body & 0xF
+        if _crc8((body | ((data_id + counter) & 0xFF) << id_shift).to_bytes(length, "little")) != (
+            x & 0xFF
+        ):
+            return self._result(Check.BAD_CRC, msg)
+        lost = 0
+        last = self._last.get(fid)
+        self._last[fid] = counter
+        if last is not None:
+            gap = (counter - last) & 0xF
+            if gap == 0:
+                return self._result(Check.REPEATED_COUNTER, msg)
+            if gap > self.max_counter_gap:
+                return self._result(Check.SKIPPED_COUNTER, msg, lost=gap - 1)
+            lost = gap - 1
+        try:
+            frame = glue(x, counter, unpacker)
+        except Exception:  # a CRC-valid frame that still does not decode: reject, count
+            return self._result(Check.BAD_FRAME, msg)
+        self.counts[Check.OK] += 1
+        return Received(Check.OK, fid, frame, lost, msg.timestamp)
+
+    def _receive_cantools(self, msg: can.Message) -> Received:
+        """``receive`` entirely through cantools, as before the compiled codec: the reference."""
         fid = msg.arbitration_id
         if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd:
             return self._result(Check.BAD_FRAME, msg)
@@ -410,6 +814,22 @@ class Receiver:
         except Exception:  # a CRC-valid frame that still does not decode: reject, count
             return self._result(Check.BAD_FRAME, msg)
         return self._result(Check.OK, msg, frame, lost)
+
+
+def _decode_with_cantools(
+    x: int,
+    counter: int,
+    ref: tuple[cantools.database.can.Message, Callable[[dict[str, Any], int], Frame] | None],
+) -> Frame:
+    """Decode glue for a message left on cantools (or one no frame type maps: it raises)."""
+    message, decoder = ref
+    if decoder is None:
+        raise LookupError(f"no frame type for {message.name}")
+    values = message.decode(x.to_bytes(message.length, "little"), decode_choices=False)
+    return decoder(values, counter)  # type: ignore[arg-type]
+
+
+# -- cantools decoders (reference and fallback) --------------------------------
 
 
 def _dec_cmd(v: dict[str, Any], counter: int) -> ActuatorCommand:
@@ -459,3 +879,177 @@ def _dec_status(v: dict[str, Any], counter: int) -> DspStatus:
 
 def _dec_control(v: dict[str, Any], counter: int) -> DspControl:
     return DspControl(DspRequest(int(v["Request"])), counter)
+
+
+# -- compiled-codec glue: dataclass fields <-> signal values, in spec order ----
+#
+# Each encode glue passes, in the order its spec names them, exactly the
+# values the signal dicts above give cantools (ints where those are ints:
+# ``int(x & m)`` keeps their errors and makes numpy ints plain). Each decode
+# glue builds the frame the ``_dec_*`` function above builds.
+
+_E = TypeVar("_E", bound=enum.Enum)
+
+# Enum and flag members by value: ``Fault(x)`` costs 0.3 µs, a dict lookup 30 ns.
+_STATES: dict[int, DspState] = {int(m): m for m in DspState}
+_REQUESTS: dict[int, DspRequest] = {int(m): m for m in DspRequest}
+_FAULTS: dict[int, Fault] = {i: Fault(i) for i in range(32)}
+_SENSOR_STATUS: dict[int, SensorStatus] = {i: SensorStatus(i) for i in range(16)}
+
+
+def _member(table: dict[int, _E], cls: Callable[[int], _E], value: int) -> _E:
+    """``cls(value)`` through ``table``; raises ``ValueError`` as ``cls`` does for a bad value."""
+    member = table.get(value)
+    if member is None:
+        member = table[value] = cls(value)
+    return member
+
+
+def _enc_cmd(f: ActuatorCommand, counter: int, s: Sender, pack: _Pack) -> int:
+    m = f.mode
+    t = f.torque_nmm
+    return pack(s, counter, int(m[0]) & 1, int(m[1]) & 1, t[0], t[1])
+
+
+def _enc_enc(f: Encoders, counter: int, s: Sender, pack: _Pack) -> int:
+    a = f.actuator_deg
+    return pack(s, counter, int(f.cmd_counter & 0xF), a[0], a[1])
+
+
+def _enc_trq(f: JointTorques, counter: int, s: Sender, pack: _Pack) -> int:
+    st = int(f.status)
+    cmd = int(f.cmd_counter & 0xF)
+    t = f.torque_nmm
+    return pack(s, counter, cmd, t[0], t[1], st & 1, (st >> 1) & 1, (st >> 2) & 1, (st >> 3) & 1)
+
+
+def _enc_status(f: DspStatus, counter: int, s: Sender, pack: _Pack) -> int:
+    fl = int(f.faults)
+    return pack(
+        s,
+        counter,
+        int(f.state),
+        fl & 1,
+        (fl >> 1) & 1,
+        (fl >> 2) & 1,
+        (fl >> 3) & 1,
+        (fl >> 4) & 1,
+        int(f.rejected_frames & 0xFFFF),
+        int(f.last_cmd_counter & 0xF),
+        min(max(int(f.max_cmd_interval_us), 0), 0xFFFF),
+    )
+
+
+def _enc_control(f: DspControl, counter: int, s: Sender, pack: _Pack) -> int:
+    return pack(s, counter, int(f.request))
+
+
+def _fast_dec_cmd(x: int, counter: int, unpack: _Unpack) -> ActuatorCommand:
+    t1, t2, m1, m2 = unpack(x)
+    return ActuatorCommand((t1, t2), (m1, m2), counter)
+
+
+def _fast_dec_enc(x: int, counter: int, unpack: _Unpack) -> Encoders:
+    a1, a2, cmd = unpack(x)
+    return Encoders((a1, a2), cmd, counter)
+
+
+def _fast_dec_trq(x: int, counter: int, unpack: _Unpack) -> JointTorques:
+    t1, t2, cmd, f1, f2, s1, s2 = unpack(x)
+    status = _member(_SENSOR_STATUS, SensorStatus, f1 | f2 << 1 | s1 << 2 | s2 << 3)
+    return JointTorques((t1, t2), status, cmd, counter)
+
+
+def _fast_dec_status(x: int, counter: int, unpack: _Unpack) -> DspStatus:
+    state, wd, jl, ot, e2e, internal, rejected, last, interval = unpack(x)
+    faults = _member(_FAULTS, Fault, wd | jl << 1 | ot << 2 | e2e << 3 | internal << 4)
+    return DspStatus(_member(_STATES, DspState, state), faults, rejected, last, interval, counter)
+
+
+def _fast_dec_control(x: int, counter: int, unpack: _Unpack) -> DspControl:
+    (request,) = unpack(x)
+    return DspControl(_member(_REQUESTS, DspRequest, request), counter)
+
+
+_COUNTER_AND = ("E2E_Counter",)
+_TORQUES = ("Torque1", "Torque2")
+_CLAMPED = frozenset({"Torque1", "Torque2", "Angle1", "Angle2"})
+
+#: Per frame type: encode glue, the signals it passes (after the sender) in order, the clamped ones.
+_ENCODE_SPECS: dict[type[Frame], tuple[_EncodeGlue, tuple[str, ...], frozenset[str]]] = {
+    ActuatorCommand: (
+        _enc_cmd,
+        (*_COUNTER_AND, "ModeAbduction", "ModeFlexion", *_TORQUES),
+        _CLAMPED,
+    ),
+    Encoders: (_enc_enc, (*_COUNTER_AND, "CmdCounter", "Angle1", "Angle2"), _CLAMPED),
+    JointTorques: (
+        _enc_trq,
+        (
+            *_COUNTER_AND,
+            "CmdCounter",
+            *_TORQUES,
+            "Sensor1Fault",
+            "Sensor2Fault",
+            "Sensor1Saturated",
+            "Sensor2Saturated",
+        ),
+        _CLAMPED,
+    ),
+    DspStatus: (
+        _enc_status,
+        (
+            *_COUNTER_AND,
+            "State",
+            "FaultWatchdog",
+            "FaultJointLimit",
+            "FaultOverTorque",
+            "FaultE2E",
+            "FaultInternal",
+            "RejectedFrames",
+            "LastCmdCounter",
+            "MaxCmdInterval",
+        ),
+        _CLAMPED,
+    ),
+    DspControl: (_enc_control, (*_COUNTER_AND, "Request"), _CLAMPED),
+}
+
+_F, _I = float, int
+#: Per frame type: decode glue and the (signal, type) values its unpacker returns, in order.
+_DECODE_SPECS: dict[
+    type[Frame], tuple[_DecodeGlue, tuple[tuple[str, type[int] | type[float]], ...]]
+] = {
+    ActuatorCommand: (
+        _fast_dec_cmd,
+        (("Torque1", _F), ("Torque2", _F), ("ModeAbduction", _I), ("ModeFlexion", _I)),
+    ),
+    Encoders: (_fast_dec_enc, (("Angle1", _F), ("Angle2", _F), ("CmdCounter", _I))),
+    JointTorques: (
+        _fast_dec_trq,
+        (
+            ("Torque1", _F),
+            ("Torque2", _F),
+            ("CmdCounter", _I),
+            ("Sensor1Fault", _I),
+            ("Sensor2Fault", _I),
+            ("Sensor1Saturated", _I),
+            ("Sensor2Saturated", _I),
+        ),
+    ),
+    DspStatus: (
+        _fast_dec_status,
+        (
+            ("State", _I),
+            ("FaultWatchdog", _I),
+            ("FaultJointLimit", _I),
+            ("FaultOverTorque", _I),
+            ("FaultE2E", _I),
+            ("FaultInternal", _I),
+            ("RejectedFrames", _I),
+            ("LastCmdCounter", _I),
+            ("MaxCmdInterval", _I),
+        ),
+    ),
+    DspControl: (_fast_dec_control, (("Request", _I),)),
+}

@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import math
+
 import can
+import cantools
+import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hil_bench.protocol import (
+    _DECODE_SPECS,
+    _ENCODE_SPECS,
+    DBC_PATH,
+    FRAME_TYPES,
     ActuatorCommand,
     Check,
+    Contract,
     DspControl,
     DspRequest,
     DspState,
@@ -20,6 +29,9 @@ from hil_bench.protocol import (
     Receiver,
     Sender,
     SensorStatus,
+    _MessageCodec,
+    _Unsupported,
+    contract,
 )
 
 torque = st.floats(-1600.0, 1600.0, allow_nan=False)
@@ -181,3 +193,295 @@ def test_crc_equals_cantools_profile2_reference(payload, counter, frame_id):
     c = contract()
     data_id = (c.data_id[frame_id] + counter) & 0xFF
     assert c.crc(frame_id, payload, counter) == compute_profile2_crc(payload, data_id)
+
+
+# -- the compiled codec against cantools ---------------------------------------
+#
+# The fast path (``Contract._compiled``) must give cantools' bytes and values
+# exactly, and ``Sender.encode``/``Receiver.receive`` must behave exactly as
+# their cantools reference paths (``_encode_cantools``/``_receive_cantools``).
+
+SENDER_OF = {t: next(iter(contract().by_name[t.MESSAGE].senders)) for t in FRAME_TYPES}
+RECEIVER_OF = {t: "HOST" if node == "FINGER_DSP" else "FINGER_DSP" for t, node in SENDER_OF.items()}
+
+
+def _in_range(signal) -> st.SearchStrategy:
+    """Physical values cantools' strict encode accepts: ints for identity signals, else floats,
+    with extra weight on the exact half-steps where round-half-even matters."""
+    lo, hi = signal.minimum, signal.maximum
+    if signal.scale == 1 and signal.offset == 0:
+        return st.integers(int(lo), int(hi))
+    ends = sorted(((lo - signal.offset) / signal.scale, (hi - signal.offset) / signal.scale))
+    raw_lo, raw_hi = math.ceil(ends[0]), math.floor(ends[1])
+    half = st.integers(raw_lo, raw_hi - 1).map(lambda r: (r + 0.5) * signal.scale + signal.offset)
+    grid = st.integers(raw_lo, raw_hi).map(lambda r: r * signal.scale + signal.offset)
+    return st.one_of(st.floats(lo, hi), half, grid)
+
+
+def _with_crc(c: Contract, fid: int, payload: bytes | bytearray) -> bytearray:
+    out = bytearray(payload)
+    out[0] = c.crc(fid, out, out[1] & 0xF)
+    return out
+
+
+def test_packaged_dbc_is_fully_compiled():
+    c = contract()
+    assert c._fallbacks == {}
+    assert set(c._compiled) == set(FRAME_TYPES)
+
+
+@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@settings(max_examples=300)
+@given(data=st.data())
+def test_compiled_packer_gives_cantools_strict_bytes(frame_type, data):
+    c = contract()
+    message = c.by_name[frame_type.MESSAGE]
+    _, names, _ = _ENCODE_SPECS[frame_type]
+    values = [data.draw(_in_range(message.get_signal_by_name(n)), label=n) for n in names]
+    sender = Sender(SENDER_OF[frame_type])
+    raw = c._compiled[frame_type][0](sender, *values)
+    fast = _with_crc(c, message.frame_id, raw.to_bytes(message.length, "little"))
+    signals = dict(zip(names, values, strict=True)) | {"E2E_CRC": 0}
+    ref = _with_crc(c, message.frame_id, message.encode(signals, strict=True))
+    assert fast == ref
+    assert sender.clamped == 0  # in range: nothing to clamp
+
+
+@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@settings(max_examples=300)
+@given(data=st.data())
+def test_compiled_unpacker_gives_cantools_values(frame_type, data):
+    """Random payloads, with a valid CRC patched in, decode to cantools' values and types."""
+    c = contract()
+    message = c.by_name[frame_type.MESSAGE]
+    payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
+    payload = bytes(_with_crc(c, message.frame_id, payload))
+    codec = _MessageCodec(message)
+    unpack_all = codec.unpacker([(name, None) for name in codec.signals])
+    fast = dict(zip(codec.signals, unpack_all(int.from_bytes(payload, "little")), strict=True))
+    ref = message.decode(payload, decode_choices=False)
+    assert fast == ref
+    assert {k: type(v) for k, v in fast.items()} == {k: type(v) for k, v in ref.items()}
+    # ...and the unpacker the receiver uses gives the same, typed as its glue wants.
+    _, outputs = _DECODE_SPECS[frame_type]
+    used = c._compiled[frame_type][1](int.from_bytes(payload, "little"))
+    assert used == tuple(want(ref[name]) for name, want in outputs)
+    assert [type(v) for v in used] == [want for _, want in outputs]
+
+
+anything = st.one_of(
+    st.floats(allow_nan=False), st.floats(-2000, 2000), st.sampled_from([math.inf, -math.inf])
+)
+small_int = st.integers(-(2**20), 2**20)
+FRAMES = {
+    ActuatorCommand: st.builds(
+        ActuatorCommand, st.tuples(anything, anything), st.tuples(small_int, small_int)
+    ),
+    Encoders: st.builds(
+        Encoders, st.tuples(anything.map(lambda v: v * 5), anything.map(lambda v: v * 5)), small_int
+    ),
+    JointTorques: st.builds(
+        JointTorques,
+        st.tuples(anything, anything),
+        st.integers(0, 15).map(SensorStatus),
+        small_int,
+    ),
+    DspStatus: st.builds(
+        DspStatus,
+        st.sampled_from(list(DspState)),
+        st.integers(0, 31).map(Fault),
+        st.integers(0, 2**20),
+        small_int,
+        st.integers(-(2**20), 2**20),
+    ),
+    DspControl: st.builds(DspControl, st.sampled_from(list(DspRequest))),
+}
+
+
+@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@settings(max_examples=300)
+@given(data=st.data(), forced=st.none() | st.integers(-50, 50))
+def test_sender_matches_its_cantools_path(frame_type, data, forced):
+    """Same bytes and clamp counts as the cantools path, for any frame, in range or not."""
+    frame = data.draw(FRAMES[frame_type])
+    node = SENDER_OF[frame_type]
+    fast, ref = Sender(node), Sender(node)
+    for _ in range(2):  # the second frame checks the counters advance alike
+        a = fast.encode(frame, counter=forced)
+        b = ref._encode_cantools(frame, counter=forced)
+        assert a.equals(b), (a, b)
+        assert type(a.data) is bytearray
+    assert fast.clamped == ref.clamped
+    assert fast.last_counter(frame_type) == ref.last_counter(frame_type)
+
+
+@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@settings(max_examples=300)
+@given(data=st.data())
+def test_receiver_matches_its_cantools_path(frame_type, data):
+    """Random frames (valid CRC, any counter sequence) are classified and decoded alike."""
+    c = contract()
+    message = c.by_name[frame_type.MESSAGE]
+    node = RECEIVER_OF[frame_type]
+    fast = Receiver(node, max_counter_gap=data.draw(st.integers(1, 4)))
+    ref = Receiver(node, max_counter_gap=fast.max_counter_gap)
+    payloads = st.binary(min_size=message.length, max_size=message.length)
+    for _ in range(data.draw(st.integers(1, 6))):
+        payload = data.draw(payloads)
+        if data.draw(st.booleans()):
+            payload = _with_crc(c, message.frame_id, payload)
+        msg = can.Message(
+            arbitration_id=message.frame_id, data=payload, is_extended_id=False, timestamp=1.5
+        )
+        a, b = fast.receive(msg), ref._receive_cantools(msg)
+        assert a == b
+        assert repr(a) == repr(b)  # same types too (float vs int, enum members)
+    assert fast.counts == ref.counts
+
+
+def test_sender_exceptions_and_partial_clamps_match_cantools():
+    """Bad input raises what it raised before, after the same clamp counts."""
+    cases = [
+        ("HOST", ActuatorCommand((5000.0, math.nan))),  # clamp, then round(nan): ValueError
+        ("HOST", ActuatorCommand((math.nan, 5000.0))),
+        ("HOST", DspControl(16)),  # wider than the 4-bit signal: OverflowError
+        ("HOST", DspControl(-1)),
+        ("FINGER_DSP", Encoders((0.0, 0.0), 3.5)),  # float & int: TypeError
+        ("FINGER_DSP", DspStatus(99, Fault.NONE, 0, 0, 0)),
+    ]
+    for node, frame in cases:
+        fast, ref = Sender(node), Sender(node)
+        with pytest.raises(Exception) as a:
+            fast.encode(frame)
+        with pytest.raises(Exception) as b:
+            ref._encode_cantools(frame)
+        assert type(a.value) is type(b.value), frame
+        assert fast.clamped == ref.clamped, frame
+    for send in (Sender("HOST").encode, Sender("HOST")._encode_cantools):
+        with pytest.raises(TypeError):
+            send(DspControl(DspRequest.ENABLE), counter=3.5)
+    # Inside the raw width but outside the DBC range passes silently, as in cantools.
+    odd = DspStatus(5, Fault.NONE, 0, 0, 0)
+    assert Sender("FINGER_DSP").encode(odd).equals(Sender("FINGER_DSP")._encode_cantools(odd))
+
+
+def test_numpy_scalars_encode_like_python_numbers():
+    """The controller and plant hand over numpy scalars. The fast path treats them as the
+    Python numbers they equal (cantools' encode raises AttributeError on numpy ints and
+    float32, so the reference is fed the Python numbers)."""
+    cases = [
+        (
+            "HOST",
+            ActuatorCommand((np.float64(1.25), np.float32(-3.5)), (np.int64(1), 0)),
+            ActuatorCommand((1.25, -3.5), (1, 0)),
+        ),
+        (
+            "FINGER_DSP",
+            Encoders((np.float64(7.0005), np.float64(9000.0)), np.int64(9)),
+            Encoders((7.0005, 9000.0), 9),
+        ),
+        (
+            "FINGER_DSP",
+            DspStatus(DspState.READY, Fault.NONE, np.int64(70000), np.int64(3), np.int64(5)),
+            DspStatus(DspState.READY, Fault.NONE, 70000, 3, 5),
+        ),
+    ]
+    for node, np_frame, py_frame in cases:
+        fast, ref = Sender(node), Sender(node)
+        a = fast.encode(np_frame, counter=np.int64(19))
+        b = ref._encode_cantools(py_frame, counter=19)
+        assert a.equals(b)
+        assert fast.clamped == ref.clamped
+
+
+# -- the codec on DBC features the packaged contract does not use --------------
+
+_GENERIC_DBC = """VERSION ""
+BU_: A B
+BO_ 100 GENERIC: 8 A
+ SG_ Offset : 0|12@1+ (0.5,-100) [-100|1947.5] "" B
+ SG_ Negative : 12|10@1- (-0.25,0) [-127.75|128] "" B
+ SG_ SignedInt : 22|7@1- (1,0) [-64|63] "" B
+ SG_ Wide : 29|35@1+ (0.001,0) [0|34359738.367] "" B
+"""
+
+
+def test_compiled_codec_matches_cantools_for_offsets_negative_scales_and_wide_signals():
+    message = cantools.database.load_string(_GENERIC_DBC, strict=True).get_message_by_name(
+        "GENERIC"
+    )
+    codec = _MessageCodec(message)
+    names = list(codec.signals)
+    clamped = {"Offset", "Negative", "Wide"}
+    pack = codec.packer(names, clamped, zero=())
+    unpack = codec.unpacker([(n, None) for n in names])
+
+    class Counter:
+        clamped = 0
+
+    @settings(max_examples=500)
+    @given(st.tuples(*(_in_range(message.get_signal_by_name(n)) for n in names)))
+    def encodes_alike(values):
+        got = pack(Counter, *values).to_bytes(8, "little")
+        assert got == message.encode(dict(zip(names, values, strict=True)), strict=True)
+
+    @settings(max_examples=500)
+    @given(st.binary(min_size=8, max_size=8))
+    @example(bytes(8))
+    def decodes_alike(payload):
+        got = dict(zip(names, unpack(int.from_bytes(payload, "little")), strict=True))
+        ref = message.decode(payload, decode_choices=False)
+        assert got == ref
+        assert repr(got) == repr(ref)  # also -0.0 against 0.0, and int against float
+
+    encodes_alike()
+    decodes_alike()
+    assert Counter.clamped == 0
+    with pytest.raises(OverflowError):
+        codec.packer(names, {"Offset", "Negative"}, zero=())(Counter, 0.0, 0.0, 64, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("signal", "reason"),
+    [
+        (' SG_ X : 7|8@0+ (1,0) [0|255] "" B', "big-endian"),
+        (' SG_ X : 0|8@1+ (2,0) [0|255] "" B', "LinearIntegerConversion"),
+        (
+            ' SG_ M M : 0|8@1+ (1,0) [0|255] "" B\n SG_ X m1 : 8|8@1+ (1,0) [0|255] "" B',
+            "multiplex",
+        ),
+        (' SG_ X : 0|32@1- (1,0) [0|0] "" B\nSIG_VALTYPE_ 100 X : 1;', "float"),
+    ],
+    ids=["big_endian", "linear_integer", "multiplexed", "float"],
+)
+def test_unsupported_features_are_refused_not_mispacked(signal, reason):
+    dbc = f'VERSION ""\nBU_: A B\nBO_ 100 M: 8 A\n{signal}\n'
+    message = cantools.database.load_string(dbc, strict=False).get_message_by_name("M")
+    with pytest.raises(_Unsupported, match=reason):
+        _MessageCodec(message)
+
+
+def test_unsupported_message_falls_back_to_cantools(tmp_path):
+    """A big-endian torque leaves ACTUATOR_CMD on cantools; nothing else changes."""
+    text = DBC_PATH.read_text()
+    path = tmp_path / "big_endian.dbc"
+    path.write_text(
+        text.replace(
+            'SG_ Torque1 : 16|16@1- (0.05,0) [-1600|1600] "N.mm" FINGER_DSP',
+            'SG_ Torque1 : 23|16@0- (0.05,0) [-1600|1600] "N.mm" FINGER_DSP',
+        )
+    )
+    c = Contract(path)
+    assert set(c._fallbacks) == {"ACTUATOR_CMD"}
+    assert "big-endian" in c._fallbacks["ACTUATOR_CMD"]
+    assert ActuatorCommand not in c._compiled and Encoders in c._compiled
+    s, ref, r = Sender("HOST", c), Sender("HOST", c), Receiver("FINGER_DSP", c)
+    for t1, t2 in [(1.0, -2.0), (5000.0, 3.3), (-1600.0, 1599.975)]:
+        frame = ActuatorCommand((t1, t2), (1, 0))
+        msg = s.encode(frame)
+        assert msg.equals(ref._encode_cantools(frame))
+        message = c.by_name["ACTUATOR_CMD"]
+        assert message.decode(bytes(msg.data))["Torque1"] == min(t1, 1600.0)
+        rx = r.receive(msg)
+        assert rx.check is Check.OK and rx.frame.torque_nmm[1] == pytest.approx(t2, abs=0.025)
+    assert s.clamped == ref.clamped == 1
