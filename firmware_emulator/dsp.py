@@ -129,6 +129,9 @@ class Dsp:
         self.events: list[DspEvent] = []
         #: Optional sensor fault injection (issue 7): maps a sample to a faulty one.
         self.sensor_hook: SensorHook | None = None
+        #: Optional timed fault injection (issue 7): called first in ``on_time``; the
+        #: frames it returns are sent (e.g. the status frame of an injected reset).
+        self.time_hook: Callable[[int], list[can.Message]] | None = None
         self._command: Pair = (0.0, 0.0)
         self._boot_ns = now_ns
         self._plant_ns = now_ns
@@ -315,7 +318,7 @@ class Dsp:
 
     def on_time(self, now_ns: int) -> list[can.Message]:
         """Run the DSP's timers up to ``now_ns``: boot, watchdog, plant (real time), heartbeat."""
-        out: list[can.Message] = []
+        out: list[can.Message] = [] if self.time_hook is None else self.time_hook(now_ns)
         if self.mode == "realtime":
             self._advance_realtime(now_ns)
         if self.state is DspState.BOOT and now_ns - self._boot_ns >= self.config.boot_ms * 1e6:

@@ -13,14 +13,51 @@ must never leave this machine (DESIGN.md §5).
 
 from __future__ import annotations
 
+import queue
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 #: The IPv4 multicast group the bench uses for udp_multicast (site-local scope).
 UDP_MULTICAST_GROUP = "239.74.163.2"
+
+
+class InProcessBus(VirtualBus):  # type: ignore[misc]
+    """python-can's ``virtual`` bus with a cheaper copy per receiver.
+
+    ``VirtualBus.send`` deep-copies the message for every receiver (≈7 µs a frame
+    here, a quarter of the lock-step loop); a constructor copy of the same fields
+    costs ≈1.5 µs. Everything else, the channel registry included, is python-can's,
+    so an ``InProcessBus`` and a plain ``virtual`` bus on one channel talk to each
+    other.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        data = bytes(msg.data)
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                data=data, is_fd=msg.is_fd, is_rx=bus_queue is not self.queue,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator, check=False,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 class BusError(Exception):
@@ -105,6 +142,8 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     if spec.bitrate is not None:
         kwargs.setdefault("bitrate", spec.bitrate)
     try:
+        if spec.interface == "virtual" and not spec.from_config:
+            return InProcessBus(channel=channel, **kwargs)
         if spec.from_config:
             return can.Bus(channel=channel or None, interface=spec.interface or None, **kwargs)
         return can.Bus(channel=channel, interface=spec.interface, ignore_config=True, **kwargs)

@@ -1,22 +1,41 @@
 """Fault injection: the schema of a scenario's ``faults:`` section.
 
-Each fault is scheduled by time (``at_s``) or by cycle (``at_cycle``), lasts
-``duration_s`` (omitted: to the end of the run) and has its own parameters.
-Faults are injected where they would happen on a real bench: in the host's
-loop (a stalled host), in a bus wrapper between the runner and the bus, or in
-the emulated firmware, sensors and plant; never by branches in the controller.
+Each fault is scheduled by time (``at_s``) or by cycle (``at_cycle``) from the
+first cycle of the control loop, lasts ``duration_s`` (omitted: to the end of
+the run) and has its own parameters. Faults are injected where they would
+happen on a real bench, never by branches in the controller:
+
+- ``host``: the host loop itself (``host_stall``), in ``hil_bench.runner``;
+- ``bus``: a ``can.BusABC`` wrapper between the runner and the bus
+  (``hil_bench.faultbus``), in either direction;
+- ``sensor``, ``firmware``, ``plant``: inside the emulated DSP
+  (``firmware_emulator.faults``), so they need the in-process emulator.
+
+Every kind is one pydantic model with ``extra="forbid"``, so an unknown key, a
+wrong type or an out-of-range value is a validation error with its key path
+(``faults.2.percent: ...``), like everything else in a scenario.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Tag, ValidationInfo, field_validator, model_validator
 
 from hil_bench.declared import Declared, param
+from hil_bench.protocol import FAULT_NAMES, contract
+from hil_bench.transmission import JOINT_RANGE_DEG
+
+Target = Literal["host", "bus", "sensor", "firmware", "plant"]
+Direction = Literal["to_host", "to_dsp", "both"]
+Channel = Literal[1, 2, "both"]
 
 
 class _Fault(Declared):
+    target: ClassVar[Target] = "host"
+    #: Whether the fault happens at one instant (``duration_s`` is then refused).
+    instant: ClassVar[bool] = False
+
     at_s: float | None = param(None, unit="s", ge=0, doc="start time (or give at_cycle)")
     at_cycle: int | None = param(None, unit="cycles", ge=0, doc="start cycle (or give at_s)")
     duration_s: float | None = param(None, unit="s", gt=0, doc="omitted: to the end of the run")
@@ -25,7 +44,15 @@ class _Fault(Declared):
     def _one_start(self) -> _Fault:
         if (self.at_s is None) == (self.at_cycle is None):
             raise ValueError("give exactly one of at_s or at_cycle")
+        if self.instant and self.duration_s is not None:
+            raise ValueError(f"{self.kind_name()} happens at one instant: remove duration_s")
         return self
+
+    @classmethod
+    def kind_name(cls) -> str:
+        """The ``kind:`` value of this fault type."""
+        args = getattr(cls.model_fields["kind"].annotation, "__args__", ())
+        return str(args[0]) if args else cls.__name__
 
     def start_s(self, period_us: int) -> float:
         if self.at_s is not None:
@@ -38,6 +65,31 @@ class _Fault(Declared):
             return float("inf")
         return self.start_s(period_us) + self.duration_s
 
+    def start_ns(self, period_us: int) -> int:
+        """Start, in integer nanoseconds from the first loop cycle (no float drift)."""
+        if self.at_cycle is not None:
+            return self.at_cycle * period_us * 1000
+        assert self.at_s is not None
+        return round(self.at_s * 1e9)
+
+    def end_ns(self, period_us: int) -> int | None:
+        """End (exclusive) in nanoseconds; None: to the end of the run."""
+        if self.duration_s is None:
+            return None
+        return self.start_ns(period_us) + round(self.duration_s * 1e9)
+
+    def active(self, rel_ns: int, period_us: int) -> bool:
+        end = self.end_ns(period_us)
+        return self.start_ns(period_us) <= rel_ns and (end is None or rel_ns < end)
+
+    def params(self) -> dict[str, Any]:
+        """The kind's own parameters (for the report)."""
+        skip = {"kind", "at_s", "at_cycle", "duration_s"}
+        return {k: v for k, v in self.model_dump(mode="json").items() if k not in skip}
+
+
+# -- host ---------------------------------------------------------------------------
+
 
 class HostStall(_Fault):
     """The host loop stops (no commands sent, nothing received) for ``duration_s``."""
@@ -45,4 +97,383 @@ class HostStall(_Fault):
     kind: Literal["host_stall"]
 
 
-FaultSpec = Annotated[HostStall, Field(discriminator="kind")]
+# -- bus ----------------------------------------------------------------------------
+
+_TO_HOST = {"ENCODERS", "JOINT_TORQUES", "DSP_STATUS"}
+_TO_DSP = {"ACTUATOR_CMD", "DSP_CONTROL"}
+
+
+class _BusFault(_Fault):
+    target: ClassVar[Target] = "bus"
+
+    direction: Direction = param(
+        "to_host", unit="", doc="to_host: frames the DSP sends; to_dsp: frames the host sends"
+    )
+    messages: list[str] | None = param(
+        None, unit="", doc="DBC message names to affect (omitted: every frame in the direction)"
+    )
+
+    @field_validator("messages")
+    @classmethod
+    def _known_messages(cls, value: list[str] | None, info: ValidationInfo) -> list[str] | None:
+        if value is None:
+            return None
+        if not value:
+            raise ValueError("an empty list affects nothing; omit messages for all frames")
+        known = set(contract().by_name)
+        direction = info.data.get("direction", "to_host")
+        for name in value:
+            if name not in known:
+                raise ValueError(f"unknown message {name!r}; the DBC has {sorted(known)}")
+            if direction == "to_host" and name in _TO_DSP:
+                raise ValueError(f"{name} is sent by the host; use direction: to_dsp or both")
+            if direction == "to_dsp" and name in _TO_HOST:
+                raise ValueError(f"{name} is sent by the DSP; use direction: to_host or both")
+        return value
+
+    def frame_ids(self) -> frozenset[int] | None:
+        if self.messages is None:
+            return None
+        by_name = contract().by_name
+        return frozenset(int(by_name[n].frame_id) for n in self.messages)
+
+
+class BusDrop(_BusFault):
+    """Drop the first ``count`` matching frames, or each one with probability ``percent``."""
+
+    kind: Literal["bus_drop"]
+    count: int | None = param(None, unit="frames", ge=1, le=1_000_000, doc="drop this many")
+    percent: float | None = param(None, unit="%", gt=0, le=100, doc="drop each with this chance")
+
+    @model_validator(mode="after")
+    def _count_or_percent(self) -> BusDrop:
+        if (self.count is None) == (self.percent is None):
+            raise ValueError("give exactly one of count or percent")
+        return self
+
+
+class BusDelay(_BusFault):
+    """Hold every matching frame back by ``delay_ms`` (later frames may overtake it)."""
+
+    kind: Literal["bus_delay"]
+    delay_ms: float = param(..., unit="ms", gt=0, le=10_000, doc="added latency")
+
+
+class BusDuplicate(_BusFault):
+    """Send every matching frame twice (or only the first ``count``)."""
+
+    kind: Literal["bus_duplicate"]
+    count: int | None = param(None, unit="frames", ge=1, le=1_000_000, doc="omitted: all")
+
+
+class BusReorder(_BusFault):
+    """Swap each consecutive pair of matching frames (the first is held until the second)."""
+
+    kind: Literal["bus_reorder"]
+
+
+class BusCorrupt(_BusFault):
+    """XOR one payload byte of matching frames (the E2E CRC then fails)."""
+
+    kind: Literal["bus_corrupt"]
+    byte: int = param(2, unit="", ge=0, le=7, doc="payload byte (modulo the frame's length)")
+    xor: int = param(0x01, unit="", ge=1, le=255, doc="bits to flip")
+    count: int | None = param(None, unit="frames", ge=1, le=1_000_000, doc="omitted: all")
+
+
+class BusStaleCounter(_BusFault):
+    """Re-send matching frames with the previous alive counter and a valid CRC."""
+
+    kind: Literal["bus_stale_counter"]
+    count: int | None = param(None, unit="frames", ge=1, le=1_000_000, doc="omitted: all")
+
+
+class BusWrongDlc(_BusFault):
+    """Truncate or zero-pad matching frames to ``dlc`` bytes."""
+
+    kind: Literal["bus_wrong_dlc"]
+    dlc: int = param(7, unit="bytes", ge=0, le=8, doc="wrong length (if equal: one less)")
+    count: int | None = param(None, unit="frames", ge=1, le=1_000_000, doc="omitted: all")
+
+
+class BusFlood(_BusFault):
+    """Frames with an id outside the DBC at ``rate_hz``, seen by the host, the DSP or both.
+
+    A real 1 Mbit/s bus carries at most ≈7 400 eight-byte frames a second; the
+    ``virtual`` bus has no bandwidth, so higher rates test the software only.
+    """
+
+    kind: Literal["bus_flood"]
+    direction: Direction = param("both", unit="", doc="who receives the flood")
+    rate_hz: float = param(..., unit="Hz", gt=0, le=100_000, doc="flood frames per second")
+    arbitration_id: int = param(0x001, unit="", ge=0, le=0x7FF, doc="an id not in the DBC")
+    dlc: int = param(8, unit="bytes", ge=0, le=8, doc="flood frame length")
+
+    @field_validator("arbitration_id")
+    @classmethod
+    def _unknown_id(cls, value: int) -> int:
+        if value in contract().by_id:
+            name = contract().by_id[value].name
+            raise ValueError(f"0x{value:03X} is {name} in the DBC; a flood uses an unknown id")
+        return value
+
+    @field_validator("messages")
+    @classmethod
+    def _no_messages(cls, value: list[str] | None) -> list[str] | None:
+        if value is not None:
+            raise ValueError("a flood sends its own frames; messages does not apply")
+        return value
+
+
+class BusSilence(_BusFault):
+    """Nothing passes in either direction (bus-off as seen from the host)."""
+
+    kind: Literal["bus_silence"]
+    direction: Direction = param("both", unit="", doc="which direction goes silent")
+
+
+# -- sensors --------------------------------------------------------------------------
+
+
+class _SensorFault(_Fault):
+    target: ClassVar[Target] = "sensor"
+
+
+class EncoderGlitch(_SensorFault):
+    """The actuator encoder(s) read ``counts`` encoder quanta off while the fault lasts."""
+
+    kind: Literal["encoder_glitch"]
+    counts: int = param(..., unit="counts", ge=-1_000_000, le=1_000_000, doc="jump, nonzero")
+    actuator: Channel = param(1, unit="", doc="1, 2 or both")
+
+    @field_validator("counts")
+    @classmethod
+    def _nonzero(cls, value: int) -> int:
+        if value == 0:
+            raise ValueError("a glitch of 0 counts is no glitch")
+        return value
+
+
+class EncoderFrozen(_SensorFault):
+    """The actuator encoder(s) repeat the reading of the fault's first cycle."""
+
+    kind: Literal["encoder_frozen"]
+    actuator: Channel = param(1, unit="", doc="1, 2 or both")
+
+
+class TorqueStuck(_SensorFault):
+    """The joint torque sensor(s) stick at ``value_nmm`` (omitted: the last reading)."""
+
+    kind: Literal["torque_stuck"]
+    joint: Channel = param(2, unit="", doc="1 (abduction), 2 (flexion) or both")
+    value_nmm: float | None = param(None, unit="N·mm", ge=-1500, le=1500, doc="stuck value")
+
+
+class TorqueSaturated(_SensorFault):
+    """The joint torque sensor(s) read full scale and flag saturation."""
+
+    kind: Literal["torque_saturated"]
+    joint: Channel = param(2, unit="", doc="1 (abduction), 2 (flexion) or both")
+    sign: Literal["positive", "negative"] = param("positive", unit="", doc="which end")
+
+
+class TorqueOffset(_SensorFault):
+    """The joint torque sensor(s) read ``offset_nmm`` off (a zero-offset step)."""
+
+    kind: Literal["torque_offset"]
+    joint: Channel = param(2, unit="", doc="1 (abduction), 2 (flexion) or both")
+    offset_nmm: float = param(..., unit="N·mm", ge=-1500, le=1500, doc="step, nonzero")
+
+    @field_validator("offset_nmm")
+    @classmethod
+    def _nonzero(cls, value: float) -> float:
+        if value == 0:
+            raise ValueError("an offset step of 0 N·mm is no fault")
+        return value
+
+
+class TorqueNoise(_SensorFault):
+    """The torque-sensor noise standard deviation multiplied by ``factor``."""
+
+    kind: Literal["torque_noise"]
+    joint: Channel = param("both", unit="", doc="1 (abduction), 2 (flexion) or both")
+    factor: float = param(..., unit="1", gt=1, le=1000, doc="noise sigma multiplier")
+
+
+# -- firmware -------------------------------------------------------------------------
+
+
+class _FirmwareFault(_Fault):
+    target: ClassVar[Target] = "firmware"
+
+
+class DspReset(_FirmwareFault):
+    """The DSP resets: back to BOOT, motors off, counters forgotten."""
+
+    kind: Literal["dsp_reset"]
+    instant: ClassVar[bool] = True
+
+
+class SpuriousFault(_FirmwareFault):
+    """The DSP raises a fault bit with no cause (the state machine goes to FAULT)."""
+
+    kind: Literal["spurious_fault"]
+    instant: ClassVar[bool] = True
+    fault: Literal["watchdog", "joint_limit", "over_torque", "e2e", "internal"] = param(
+        "internal", unit="", doc="which fault bit"
+    )
+
+
+class WatchdogShortened(_FirmwareFault):
+    """The DSP's command watchdog is set to ``watchdog_ms`` (restored at the end)."""
+
+    kind: Literal["watchdog_shortened"]
+    watchdog_ms: float = param(..., unit="ms", gt=0, le=10_000, doc="the shortened watchdog")
+
+
+# -- plant ----------------------------------------------------------------------------
+
+
+class _PlantFault(_Fault):
+    target: ClassVar[Target] = "plant"
+
+
+_FLEX_LO, _FLEX_HI = JOINT_RANGE_DEG[1]
+
+
+class PlateMove(_PlantFault):
+    """The plate moves to ``to_flexion_deg`` or by ``by_deg`` (restored at the end)."""
+
+    kind: Literal["plate_move"]
+    to_flexion_deg: float | None = param(
+        None, unit="deg", ge=_FLEX_LO, le=_FLEX_HI, doc="new plate angle"
+    )
+    by_deg: float | None = param(None, unit="deg", ge=-90, le=90, doc="plate displacement")
+
+    @model_validator(mode="after")
+    def _to_or_by(self) -> PlateMove:
+        if (self.to_flexion_deg is None) == (self.by_deg is None):
+            raise ValueError("give exactly one of to_flexion_deg or by_deg")
+        return self
+
+
+class PlateRemove(_PlantFault):
+    """The plate disappears (a sudden loss of contact); it comes back at the end, if any."""
+
+    kind: Literal["plate_remove"]
+
+
+class FrictionChange(_PlantFault):
+    """Static, Coulomb and viscous friction of the actuator(s) times ``factor``."""
+
+    kind: Literal["friction_change"]
+    factor: float = param(..., unit="1", ge=0, le=20, doc="friction multiplier")
+    actuator: Channel = param("both", unit="", doc="1, 2 or both")
+
+
+# -- the union ------------------------------------------------------------------------
+
+FAULT_TYPES: tuple[type[_Fault], ...] = (
+    HostStall,
+    BusDrop,
+    BusDelay,
+    BusDuplicate,
+    BusReorder,
+    BusCorrupt,
+    BusStaleCounter,
+    BusWrongDlc,
+    BusFlood,
+    BusSilence,
+    EncoderGlitch,
+    EncoderFrozen,
+    TorqueStuck,
+    TorqueSaturated,
+    TorqueOffset,
+    TorqueNoise,
+    DspReset,
+    SpuriousFault,
+    WatchdogShortened,
+    PlateMove,
+    PlateRemove,
+    FrictionChange,
+)
+FAULT_KINDS: dict[str, type[_Fault]] = {t.kind_name(): t for t in FAULT_TYPES}
+BUS_FAULTS = tuple(t for t in FAULT_TYPES if t.target == "bus")
+EMULATOR_FAULTS = tuple(t for t in FAULT_TYPES if t.target in ("sensor", "firmware", "plant"))
+assert set(FAULT_NAMES.values()) == {"watchdog", "joint_limit", "over_torque", "e2e", "internal"}
+
+
+def _fault_tag(value: Any) -> str | None:
+    if isinstance(value, dict):
+        kind = value.get("kind")
+        return kind if isinstance(kind, str) else None  # unknown: pydantic names the tag
+    if isinstance(value, _Fault):
+        return value.kind_name()
+    return None
+
+
+FaultSpec = Annotated[
+    Annotated[HostStall, Tag("host_stall")]
+    | Annotated[BusDrop, Tag("bus_drop")]
+    | Annotated[BusDelay, Tag("bus_delay")]
+    | Annotated[BusDuplicate, Tag("bus_duplicate")]
+    | Annotated[BusReorder, Tag("bus_reorder")]
+    | Annotated[BusCorrupt, Tag("bus_corrupt")]
+    | Annotated[BusStaleCounter, Tag("bus_stale_counter")]
+    | Annotated[BusWrongDlc, Tag("bus_wrong_dlc")]
+    | Annotated[BusFlood, Tag("bus_flood")]
+    | Annotated[BusSilence, Tag("bus_silence")]
+    | Annotated[EncoderGlitch, Tag("encoder_glitch")]
+    | Annotated[EncoderFrozen, Tag("encoder_frozen")]
+    | Annotated[TorqueStuck, Tag("torque_stuck")]
+    | Annotated[TorqueSaturated, Tag("torque_saturated")]
+    | Annotated[TorqueOffset, Tag("torque_offset")]
+    | Annotated[TorqueNoise, Tag("torque_noise")]
+    | Annotated[DspReset, Tag("dsp_reset")]
+    | Annotated[SpuriousFault, Tag("spurious_fault")]
+    | Annotated[WatchdogShortened, Tag("watchdog_shortened")]
+    | Annotated[PlateMove, Tag("plate_move")]
+    | Annotated[PlateRemove, Tag("plate_remove")]
+    | Annotated[FrictionChange, Tag("friction_change")],
+    Discriminator(
+        _fault_tag,
+        custom_error_type="fault_kind",
+        custom_error_message="a fault is a mapping with `kind:`, one of " + ", ".join(FAULT_KINDS),
+    ),
+]
+"""One entry of ``faults:``: any of ``FAULT_TYPES``, chosen by ``kind``."""
+
+AnyFault = (
+    HostStall
+    | BusDrop
+    | BusDelay
+    | BusDuplicate
+    | BusReorder
+    | BusCorrupt
+    | BusStaleCounter
+    | BusWrongDlc
+    | BusFlood
+    | BusSilence
+    | EncoderGlitch
+    | EncoderFrozen
+    | TorqueStuck
+    | TorqueSaturated
+    | TorqueOffset
+    | TorqueNoise
+    | DspReset
+    | SpuriousFault
+    | WatchdogShortened
+    | PlateMove
+    | PlateRemove
+    | FrictionChange
+)
+
+__all__ = [
+    "BUS_FAULTS",
+    "EMULATOR_FAULTS",
+    "FAULT_KINDS",
+    "FAULT_TYPES",
+    "AnyFault",
+    "FaultSpec",
+    "HostStall",
+]

@@ -26,6 +26,7 @@ def write_json(path: Path, data: Any) -> None:
     """Write atomically (temp file + rename), so a crash never leaves half a report."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.fchmod(fd, 0o644)  # mkstemp makes it 0600; a report is for everyone who can read the run
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         json.dump(_clean(data), f, indent=2, allow_nan=False)
         f.write("\n")

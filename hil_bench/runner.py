@@ -39,6 +39,7 @@ from hil_bench.clock import Clock, MonotonicClock, SimClock
 from hil_bench.control import Measurement, Reference
 from hil_bench.control import hybrid as controller
 from hil_bench.faults import HostStall
+from hil_bench.injection import Injection, InjectionError
 from hil_bench.peer import (
     Hardware,
     InProcessEmulator,
@@ -63,6 +64,7 @@ from hil_bench.protocol import (
     fault_names,
 )
 from hil_bench.replay import ReplayBus, ReplayError
+from hil_bench.report import write_report
 from hil_bench.scenario import Scenario, reference_arrays
 from hil_bench.trace import COL, COLUMNS, Event, RerunTrace, TraceBuffer
 
@@ -130,6 +132,7 @@ class Runner:
         self.buf = TraceBuffer(n)
         self.events: list[Event] = []
         self.ctrl_events: list[tuple[int, Any]] = []
+        self.inj = Injection(scenario, self.clock, self._event)  # faults and detections
         # bus-side state
         self.dsp_state: DspState | None = None
         self.dsp_faults = Fault.NONE
@@ -170,6 +173,8 @@ class Runner:
         if rx.check is Check.NOT_FOR_US:
             return
         self.frames_received += 1
+        if rx.check is not Check.OK or rx.lost:
+            self.inj.frame(rx, self.cycle, self.t_s)
         if self.canlog is not None:
             self.canlog.add(msg, is_rx=True, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
         frame = rx.frame
@@ -184,23 +189,29 @@ class Runner:
             return
         enc, trq = self._enc, self._trq
         if enc is not None and trq is not None and enc.cmd_counter == trq.cmd_counter:
-            self.meas = Measurement(
+            meas = Measurement(
                 transmission.actuator_to_joint_angle(enc.actuator_deg), trq.torque_nmm
             )
+            self._enc = self._trq = None
+            if not self.inj.measurement(meas, enc, trq, self.cycle, self.t_s):
+                return  # implausible: the controller keeps the last valid measurement
+            self.meas = meas
             self.meas_counter = enc.cmd_counter
             self.meas_rx_ns = self.clock.now_ns()
-            self._enc = self._trq = None
 
     def _on_status(self, st: DspStatus) -> None:
         self.status_count += 1
         if st.state is not self.dsp_state:
             self._event(
                 "dsp_state",
-                f"DSP {self.dsp_state.name if self.dsp_state else '?'} -> {st.state.name}",
+                f"DSP {self.dsp_state.name if self.dsp_state is not None else '?'} "
+                f"-> {st.state.name}",
                 "INFO" if st.state is not DspState.FAULT else "ERROR",
             )
         self.dsp_state = st.state
         self.dsp_faults = st.faults
+        if st.faults:
+            self.inj.dsp_faults(fault_names(st.faults), self.cycle, self.t_s)
         self.dsp_rejected = st.rejected_frames
         if st.max_cmd_interval_us:
             self.dsp_intervals_us.append(st.max_cmd_interval_us)
@@ -305,7 +316,7 @@ class Runner:
                     self._wait(bus, peer, lambda: True, 0)
             except Exception as exc:  # stopping must not raise; say what happened instead
                 info["error"] = repr(exc)
-        info["dsp_state"] = self.dsp_state.name if self.dsp_state else None
+        info["dsp_state"] = self.dsp_state.name if self.dsp_state is not None else None
         info["motors_disabled"] = self.dsp_state in (DspState.READY, DspState.FAULT, DspState.BOOT)
         self.stop_info = info
         self._event(
@@ -353,6 +364,7 @@ class Runner:
         cstate = controller.initial_state(params, self.meas)
         consecutive_missing = 0
         t0 = clock.now_ns() + period_ns
+        self.inj.arm(t0)  # time zero of the faults' schedule; plausibility checks on
         pumped = peer.pumped
         wall_now = self.wall.now_ns
         answer_timeout_ns = int(sc.host.answer_timeout_ms * 1e6)
@@ -398,6 +410,11 @@ class Runner:
                 if unexpected or not names:
                     raise _Abort(f"DSP fault: {', '.join(names) or 'unknown'} (not expected)")
                 raise _Abort(f"DSP in FAULT ({', '.join(names)}), as expected", expected=True)
+            if self.dsp_state is not DspState.ENABLED:  # e.g. a reset: motors off, unasked
+                state = self.dsp_state.name if self.dsp_state is not None else "?"
+                self.inj.detect("dsp_not_enabled", f"DSP {state} without a request", k, tt[k])
+                why = self.inj.host_stop(f"DSP left ENABLED for {state} unasked", k)
+                raise _Abort(why, expected=self.inj.host_stop_expected)
             expected_counter = self.sender.last_counter(ActuatorCommand)
             fresh = self.meas_counter == expected_counter
             if fresh:
@@ -407,11 +424,14 @@ class Runner:
             else:
                 self.missing += 1
                 consecutive_missing += 1
+                self.inj.detect(
+                    "stale_measurement", f"no fresh answer to command {expected_counter}", k, tt[k]
+                )
                 if consecutive_missing > max_missing:
-                    raise _Abort(
-                        f"no sensor data for {consecutive_missing} consecutive cycles "
-                        f"on {self.bus_name}"
+                    why = self.inj.host_stop(
+                        f"hold limit: no valid sensor data for {consecutive_missing} cycles", k
                     )
+                    raise _Abort(f"{why} on {self.bus_name}", expected=self.inj.host_stop_expected)
             meas = self.meas
             assert meas is not None
             q1, q2 = meas.joint_deg
@@ -421,6 +441,7 @@ class Runner:
             c0 = stopwatch()
             cstate, out, cevents = controller.step(cstate, meas, ref, dt_s, params)
             c1 = stopwatch()
+            self.inj.observe(cstate.phase, ref)
             modes = out.modes
             u1, u2 = out.actuator_nmm
             if not (-torque_limit <= u1 <= torque_limit and -torque_limit <= u2 <= torque_limit):
@@ -593,6 +614,10 @@ class Runner:
         try:
             try:
                 bus, peer = self._open()
+                try:
+                    bus = self.inj.attach(bus, peer)  # bus wrapper, emulator-side faults
+                except InjectionError as exc:
+                    raise SetupError(str(exc)) from None
                 self._prepare()  # before enabling: the watchdog runs from ENABLE on
                 self._start(bus, peer)
                 self._loop(bus, peer)
@@ -617,11 +642,13 @@ class Runner:
             raise setup_error
         try:
             report = self._report(abort, error, reference, wall_s)
+            if run_dir is not None:  # first, so nothing at close time can lose it
+                write_report(run_dir, report)
         finally:
             self._close(bus, peer, own_trace, old_handler)
-        if run_dir is not None:
-            from hil_bench.report import write_report
-
+        late_error = repr(self.trace.error) if self.trace and self.trace.error else None
+        if run_dir is not None and late_error != report.get("recording_error"):
+            report["recording_error"] = late_error
             write_report(run_dir, report)
         return RunResult(report, self.buf, self.events, run_dir)
 
@@ -631,9 +658,12 @@ class Runner:
         if self.canlog is not None:
             self.canlog.close()
         if self.trace is not None:
-            self.trace.finish(self.buf, self.opt.root or None)
-            if own_trace:
-                self.trace.close()
+            try:
+                self.trace.finish(self.buf, self.opt.root or None)
+                if own_trace:
+                    self.trace.close()
+            except Exception as exc:  # the bus and the peer must still be closed
+                self.trace.error = exc
         if bus is not None:
             bus.shutdown()
         if peer is not None:
@@ -710,6 +740,11 @@ class Runner:
         checks += switch_checks(sm, sw_expect)
         checks += tracking_checks(metrics, sc.expect.tracking)
         checks += timing_checks(timing, sc.expect.timing, realtime=not self.lockstep)
+        completed = abort is None and error is None and buf.rows == self.cycles
+        injected, detections, fault_checks = self.inj.report(
+            buf, self.events, self.ctrl_events, completed
+        )
+        checks += fault_checks
         expected = set(sc.expect.faults)
         seen = set(self.faults_seen)
         unexpected = sorted(seen - expected)
@@ -775,6 +810,8 @@ class Runner:
             "timing": timing,
             "checks": [c.as_dict() for c in checks],
             "faults": [{"name": k, "t_s": round(v, 6)} for k, v in self.faults_seen.items()],
+            "injected_faults": injected,  # issue 7: what was injected, detected, done
+            "detections": detections,
             "frames": {
                 "sent": self.frames_sent,
                 "received": self.frames_received,

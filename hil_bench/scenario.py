@@ -19,13 +19,21 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import numpy.typing as npt
 import yaml
-from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic import (
+    BeforeValidator,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    model_validator,
+)
 
 from firmware_emulator.dsp import DspConfig
 from firmware_emulator.params import PlantParams
 from hil_bench.control.params import ControllerParams
 from hil_bench.declared import Declared, param
-from hil_bench.faults import FaultSpec
+from hil_bench.faults import FAULT_KINDS, FaultSpec
+from hil_bench.plausibility import DetectionName, PlausibilityParams
 from hil_bench.transmission import JOINT_RANGE_DEG
 from hil_bench.yamlsource import KeyPath, Located, YamlSourceError, load_file, load_text
 
@@ -147,6 +155,30 @@ class TimingExpect(Declared):
     p99_compute_us: float | None = param(None, unit="us", ge=0, doc="host compute, both modes")
 
 
+class DetectionExpect(Declared):
+    """A named detection that must happen, ``within_cycles`` of the latest fault's start."""
+
+    name: DetectionName
+    within_cycles: int | None = param(
+        None, unit="cycles", ge=0, le=1_000_000, doc="omitted: expect.detect_within_cycles"
+    )
+
+
+def _detection_entry(value: Any) -> Any:
+    return {"name": value} if isinstance(value, str) else value
+
+
+class RideThroughExpect(Declared):
+    """The run must reach its end; errors while a fault lasts (and 0.1 s after) are bounded."""
+
+    max_position_error_deg: float | None = param(
+        None, unit="deg", ge=0, doc="position-controlled DoFs"
+    )
+    max_torque_error_nmm: float | None = param(
+        None, unit="N·mm", ge=0, doc="torque-controlled DoFs, T_d - T_ext"
+    )
+
+
 FAULT_EXPECT_NAMES = ("watchdog", "joint_limit", "over_torque", "e2e", "internal")
 
 
@@ -160,14 +192,36 @@ class Expect(Declared):
     safe_stop_ms: float | None = param(
         None, unit="ms", gt=0, doc="an expected fault must have the motors off within this time"
     )
+    detections: list[Annotated[DetectionExpect, BeforeValidator(_detection_entry)]] = Field(
+        default_factory=list,
+        description="named detections (hil_bench.plausibility) that must occur: a name "
+        "or {name, within_cycles}",
+    )
+    detect_within_cycles: int | None = param(
+        None, unit="cycles", ge=0, le=1_000_000, doc="bound for detections given by name only"
+    )
+    ride_through: RideThroughExpect | None = None
+    host_stop: bool = param(
+        False,
+        unit="",
+        doc="the host's own safe stop (hold limit reached, DSP left ENABLED) is the expected end",
+    )
+
+    def detection_list(self) -> list[DetectionExpect]:
+        return list(self.detections)
 
 
 class HostSettings(Declared):
     """The runner's own limits."""
 
     max_missing_cycles: int = param(
-        5, unit="cycles", ge=1, le=10_000, doc="consecutive cycles without sensor data -> abort"
+        5,
+        unit="cycles",
+        ge=1,
+        le=10_000,
+        doc="hold the last valid measurement at most this many cycles, then stop safely",
     )
+    plausibility: PlausibilityParams = Field(default_factory=PlausibilityParams)
     enable_timeout_ms: float = param(500.0, unit="ms", gt=0, doc="wait for READY/ENABLED")
     stop_timeout_ms: float = param(200.0, unit="ms", gt=0, doc="wait for the DSP after disable")
     torque_window_after_switch_s: float = param(
@@ -251,6 +305,8 @@ class Scenario(Declared):
             if start >= self.duration_s:
                 key = "at_s" if f.at_s is not None else "at_cycle"
                 problems.append((("faults", i, key), f"starts at {start:g} s, after the run ends"))
+            if f.target == "plant" and "plate" in f.kind_name() and not self.plant.plate.enabled:
+                problems.append((("faults", i, "kind"), "there is no plate (plant.plate.enabled)"))
         if problems:
             raise _CrossCheckError(problems)
         return self
@@ -438,7 +494,11 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def _format_loc(loc: tuple[Any, ...]) -> KeyPath:
     """Drop pydantic's union tags and wrapper names from an error location."""
-    return tuple(p for p in loc if not (isinstance(p, str) and (p in SEGMENT_TAGS or "[" in p)))
+    return tuple(
+        p
+        for p in loc
+        if not (isinstance(p, str) and (p in SEGMENT_TAGS or p in FAULT_KINDS or "[" in p))
+    )
 
 
 def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) -> list[str]:
@@ -453,6 +513,13 @@ def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) 
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
+        elif err["type"] == "fault_kind" and isinstance(err.get("input"), dict):
+            kind = err["input"].get("kind")
+            if kind is None:
+                msg = "required key is missing; one of " + ", ".join(FAULT_KINDS)
+            else:
+                msg = f"unknown fault kind {kind!r}; one of " + ", ".join(FAULT_KINDS)
+            path = (*path, "kind")
         elif msg.startswith("Value error, "):
             msg = msg[len("Value error, ") :]
         if err["type"] == "missing":
@@ -461,8 +528,16 @@ def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) 
     return list(dict.fromkeys(lines))
 
 
+def _key_text(key: str | int) -> str:
+    """A key as it reads in a message: odd keys (empty, blanks, control characters) quoted."""
+    text = str(key)
+    if isinstance(key, int) or (text and text.isprintable() and text.strip() == text):
+        return text
+    return repr(text)
+
+
 def _line(located: Located, path: KeyPath, msg: str, overridden: dict[str, str]) -> str:
-    dotted = ".".join(map(str, path)) or "<top level>"
+    dotted = ".".join(map(_key_text, path)) or "<top level>"
     for key, text in overridden.items():
         if dotted == key or dotted.startswith(key + "."):
             return f"--set {text}: {dotted}: {msg}"

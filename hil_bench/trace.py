@@ -168,6 +168,7 @@ class RerunTrace:
             sinks.append(rr.GrpcSink(connect))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint(roots or [self.root]))
         self.flush_rows = flush_rows
+        self.flush_timeout_s = 5.0
         self._queue: queue.SimpleQueue[_Rows | _Ev | None] = queue.SimpleQueue()
         self._flushed = 0
         self.error: BaseException | None = None
@@ -254,5 +255,11 @@ class RerunTrace:
         if self._thread.is_alive():
             self._queue.put(None)
             self._thread.join()
-            self.rec.flush()
-            self.rec.disconnect()
+            # Bounded: an unreachable viewer (--connect) must not hang the end of a run;
+            # the file sink is written by then either way.
+            try:
+                self.rec.flush(timeout_sec=self.flush_timeout_s)
+            except RuntimeError as exc:  # e.g. "Flush timed out": the viewer never answered
+                self.error = exc
+            finally:
+                self.rec.disconnect()

@@ -485,3 +485,20 @@ def test_unsupported_message_falls_back_to_cantools(tmp_path):
         rx = r.receive(msg)
         assert rx.check is Check.OK and rx.frame.torque_nmm[1] == pytest.approx(t2, abs=0.025)
     assert s.clamped == ref.clamped == 1
+
+
+def test_in_process_bus_talks_to_python_cans_virtual_bus_and_copies():
+    from hil_bench.bus import BusSpec, InProcessBus, open_bus
+
+    fast = open_bus(BusSpec("virtual", "copy-test"))
+    assert isinstance(fast, InProcessBus)
+    with fast, can.Bus(interface="virtual", channel="copy-test", ignore_config=True) as plain:
+        msg = Sender("HOST").encode(ActuatorCommand((1.0, 2.0)))
+        fast.send(msg)
+        msg.data[2] ^= 0xFF  # the sender's object changes after sending...
+        got = plain.recv(1.0)
+        assert got is not None and got.is_rx and got.arbitration_id == msg.arbitration_id
+        assert Receiver("FINGER_DSP").receive(got).check is Check.OK  # ...the copy does not
+        plain.send(Sender("FINGER_DSP").encode(Encoders((3.0, 4.0), 0)))
+        back = fast.recv(1.0)
+        assert back is not None and Receiver("HOST").receive(back).check is Check.OK

@@ -291,3 +291,15 @@ def test_long_realtime_run_is_prepared_before_enabling():
     rep = run_scenario(sc, quick(stop=stop, progress=progress)).report
     assert rep["abort_reason"] == "stopped by request", rep["abort_reason"]
     assert rep["faults"] == []
+
+
+def test_an_unreachable_viewer_does_not_hang_or_lose_the_run(tmp_path):
+    """Regression: --connect to a viewer that is not running hung at the final flush,
+    and the report (written after closing the recording) was never written."""
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    r = run_scenario(sc, RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.2,
+                                    connect="rerun+http://127.0.0.1:9/proxy"))
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["recording_error"]  # the viewer was never reached; the report says so
+    assert r.report["stop"]["motors_disabled"]
+    list(rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream())

@@ -15,6 +15,7 @@ from hil_bench.cli.dbc import dbc
 from hil_bench.cli.listing import list_scenarios
 from hil_bench.cli.replay import replay
 from hil_bench.cli.run import run
+from hil_bench.cli.soak import soak
 from hil_bench.cli.sweep import sweep
 from hil_bench.cli.validate import validate
 
@@ -29,12 +30,14 @@ def main() -> None:
       hil-bench run scenarios/glass_plate_contact.yaml
       hil-bench run scenarios/*.yaml --duration 0.5 --out /tmp/smoke
       hil-bench validate scenarios/
+      hil-bench soak scenarios/glass_plate_contact.yaml --minutes 10
       hil-bench list
       hil-bench dbc
     """
 
 
 main.add_command(run)
+main.add_command(soak)
 main.add_command(validate)
 main.add_command(list_scenarios)
 main.add_command(dbc)

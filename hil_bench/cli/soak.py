@@ -1,0 +1,136 @@
+"""``hil-bench soak``: repeat one scenario back to back and watch memory and file handles."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+
+import click
+
+from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, load_all
+from hil_bench.soak import DEFAULT_MAX_RSS_GROWTH_MB, Sample
+from hil_bench.soak import soak as run_soak
+
+
+@click.command(
+    epilog="""\b
+Examples:
+  hil-bench soak scenarios/glass_plate_contact.yaml --minutes 10
+  hil-bench soak scenarios/glass_plate_contact.yaml --runs 20 --json /tmp/soak.json
+  hil-bench soak scenarios/fault_bus_flood.yaml --minutes 1 --mode realtime
+"""
+)
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("--minutes", type=float, default=None, help="Wall time to keep going.")
+@click.option("--runs", type=int, default=None, help="Or a number of runs.")
+@click.option(
+    "--mode",
+    type=click.Choice(["lockstep", "realtime"]),
+    default=None,
+    help="Override the scenario's time mode.",
+)
+@click.option("--seed", type=int, default=None, help="Override the scenario's seed.")
+@click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY.PATH=VALUE",
+    help="Override any scenario key (validated like the file). Repeatable.",
+)
+@click.option(
+    "--max-rss-growth-mb",
+    type=float,
+    default=DEFAULT_MAX_RSS_GROWTH_MB,
+    show_default=True,
+    help="Allowed RSS growth after warm-up (median of last vs first quarter).",
+)
+@click.option(
+    "--json",
+    "json_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Write every sample and the verdict here.",
+)
+@click.option("--every", type=int, default=0, help="Print every Nth sample (0: about 20 lines).")
+def soak(
+    file: Path,
+    minutes: float | None,
+    runs: int | None,
+    mode: str | None,
+    seed: int | None,
+    overrides: tuple[str, ...],
+    max_rss_growth_mb: float,
+    json_file: Path | None,
+    every: int,
+) -> None:
+    """Run scenario FILE back to back for --minutes (or --runs) and report RSS, file
+    descriptors and threads over time, lost frames and failed runs.
+
+    Exit 0 when every run passed, no frame was lost (scenarios without faults) and
+    nothing grew beyond its bound; 1 otherwise; 2 for bad input; 130 on Ctrl-C
+    (the samples so far are reported).
+    """
+    if (minutes is None) == (runs is None):
+        raise click.UsageError("give exactly one of --minutes or --runs")
+    if (minutes is not None and minutes <= 0) or (runs is not None and runs < 1):
+        raise click.UsageError("--minutes must be > 0 and --runs >= 1")
+    extra = list(overrides)
+    if mode is not None:
+        extra.append(f"mode={mode}")
+    if seed is not None:
+        extra.append(f"seed={seed}")
+    ((_, sc),) = load_all((file,), tuple(extra))
+    stop = threading.Event()
+    budget = minutes * 60 if minutes is not None else None
+    step = every if every > 0 else (max(1, runs // 20) if runs else 0)
+
+    def show(s: Sample) -> None:
+        nonlocal step
+        if step == 0:  # --minutes: about 20 lines, judged from the first run's duration
+            step = max(1, round((budget or 0.0) / max(s.t_s, 1e-3) / 20))
+        if s.run == 1 or s.run % step == 0:
+            click.echo(
+                f"  run {s.run:5d}  t {s.t_s:8.1f} s  RSS {s.rss_mb:8.2f} MB  "
+                f"fds {s.fds:4d}  threads {s.threads:3d}  "
+                f"{'pass' if s.passed else 'FAIL'}  missing {s.missing} rejected {s.rejected}"
+            )
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        click.echo(
+            f"soak {sc.name} ({sc.mode}): "
+            + (f"{minutes:g} min" if minutes is not None else f"{runs} runs")
+        )
+        result = run_soak(
+            sc,
+            seconds=budget,
+            runs=runs,
+            max_rss_growth_mb=max_rss_growth_mb,
+            stop=stop,
+            on_sample=show,
+        )
+    except ValueError as exc:
+        click.echo(str(exc), err=True)
+        raise SystemExit(EXIT_INPUT) from None
+    finally:
+        signal.signal(signal.SIGINT, old)
+    for c in result.checks:
+        mark = "PASS" if c["passed"] else "FAIL"
+        click.echo(f"{mark:<5} {c['name']:<20} {c['value']!s:>10}  (limit {c['limit']})")
+    click.echo(
+        f"{'PASS' if result.passed else 'FAIL'}  {result.runs} runs, {result.cycles} cycles, "
+        f"{result.frames_sent} commands in {result.wall_s:.1f} s"
+    )
+    if json_file is not None:
+        json_file.parent.mkdir(parents=True, exist_ok=True)
+        json_file.write_text(json.dumps(result.as_dict(), indent=2))
+    if result.interrupted:
+        raise SystemExit(EXIT_INTERRUPTED)
+    if not result.passed:
+        raise SystemExit(EXIT_FAIL)

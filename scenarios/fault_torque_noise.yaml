@@ -1,0 +1,19 @@
+name: fault_torque_noise
+description: Torque-sensor noise x5 (sigma 5 N·mm) for 0.5 s while pressing 300 N·mm; ridden through with a bounded torque error
+duration_s: 2.5
+period_us: 1000
+mode: lockstep
+seed: 26
+controller:
+  kind: hybrid
+  gains: {kp_nmm_per_deg: 150, kd_nmm_s_per_deg: 5, kfi_per_sample: 0.1}
+  contact: {torque_dof: flexion, threshold_nmm: 30, target_nmm: 300, ramp_s: 0.05}
+reference:
+  abduction: [{hold_deg: 0.0}]
+  flexion: [{from_deg: 0.0, to_deg: 40.0, speed_deg_s: 20.0}]
+plant:
+  plate: {flexion_deg: 26.0, stiffness_nmm_per_deg: 500, damping_nmm_s_per_deg: 10}
+faults:
+  - {kind: torque_noise, at_s: 1.8, duration_s: 0.5, factor: 5}
+expect:
+  ride_through: {max_torque_error_nmm: 30, max_position_error_deg: 0.1}
