@@ -26,7 +26,7 @@ from can.interfaces.virtual import VirtualBus
 UDP_MULTICAST_GROUP = "239.74.163.2"
 
 
-class InProcessBus(VirtualBus):  # type: ignore[misc]
+class InProcessBus(VirtualBus):
     """python-can's ``virtual`` bus with a cheaper copy per receiver.
 
     ``VirtualBus.send`` deep-copies the message for every receiver (≈7 µs a frame
