@@ -224,7 +224,7 @@ def _advance(
     lim2 = hw22 * fs2
     inv_hw11 = 1.0 / hw11 if hw11 > 0.0 else 0.0
     inv_hw22 = 1.0 / hw22 if hw22 > 0.0 else 0.0
-    coupled = hw12 != 0.0
+    sweeps = 2 if hw12 != 0.0 else 1  # projected Gauss-Seidel sweeps (module doc)
     jnt = params.joint
     jl1 = jnt.abduction_link_inertia_nmm_s2_per_deg
     jl2 = jnt.flexion_link_inertia_nmm_s2_per_deg
@@ -278,25 +278,7 @@ def _advance(
             ws2 = vs1 + vs2
             # Dry friction: projected Gauss-Seidel over the two actuators (module doc). The
             # sliding level is Stribeck at the speed at the start of the sub-step.
-            z = ws1 - hw12 * f2
-            if -lim1 <= z <= lim1:
-                f1 = z * inv_hw11
-                stuck1 = True
-            else:
-                r = w1 * ivs1
-                lev = fc1 + ds1 * exp(-r * r) if -_CUT < r < _CUT else fc1
-                f1 = lev if z > 0.0 else -lev
-                stuck1 = False
-            z = ws2 - hw12 * f1
-            if -lim2 <= z <= lim2:
-                f2 = z * inv_hw22
-                stuck2 = True
-            else:
-                r = w2 * ivs2
-                lev = fc2 + ds2 * exp(-r * r) if -_CUT < r < _CUT else fc2
-                f2 = lev if z > 0.0 else -lev
-                stuck2 = False
-            if coupled:  # second sweep: W is not diagonal (unequal link inertias)
+            for _sweep in range(sweeps):  # 2 when W is not diagonal (unequal link inertias)
                 z = ws1 - hw12 * f2
                 if -lim1 <= z <= lim1:
                     f1 = z * inv_hw11

@@ -172,33 +172,16 @@ class ProcessEmulator:
         self._log.close()
 
 
-class Hardware:
-    """A real hand on the bus: nothing to start, pump or stop but the DSP itself."""
+class PassivePeer:
+    """A DSP that runs on its own: a real hand on the bus (``pumped=False``), or a
+    recorded log standing in for it (``hil_bench.replay``, ``pumped=True``: its frames
+    are released as the runner sends). Nothing to start, pump or stop."""
 
-    pumped = False
     startup_ms = 0.0
 
-    def __init__(self, spec: BusSpec) -> None:
-        self.description = f"real hand on {spec.describe()}"
-
-    def pump(self) -> None:
-        pass
-
-    def failure(self) -> str | None:
-        return None
-
-    def close(self) -> None:
-        pass
-
-
-class Replayed:
-    """A recorded log standing in for the DSP (``hil_bench.replay``): runs when pumped."""
-
-    pumped = True
-    startup_ms = 0.0
-
-    def __init__(self, source: str) -> None:
-        self.description = f"replay of {source}"
+    def __init__(self, description: str, *, pumped: bool = False) -> None:
+        self.description = description
+        self.pumped = pumped
 
     def pump(self) -> None:
         pass

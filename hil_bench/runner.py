@@ -41,12 +41,11 @@ from hil_bench.control import hybrid as controller
 from hil_bench.faults import HostStall
 from hil_bench.injection import Injection, InjectionError
 from hil_bench.peer import (
-    Hardware,
     InProcessEmulator,
+    PassivePeer,
     Peer,
     Placement,
     ProcessEmulator,
-    Replayed,
     private_virtual_bus,
 )
 from hil_bench.protocol import (
@@ -534,7 +533,7 @@ class Runner:
                 raise SetupError(str(exc)) from None
             self._bus_spec = BusSpec("replay", str(opt.replay))
             self._replay = rbus
-            return rbus, Replayed(str(opt.replay))
+            return rbus, PassivePeer(f"replay of {opt.replay}", pumped=True)
         if opt.emulator == "thread":
             spec = spec or private_virtual_bus()
             self._bus_spec = spec
@@ -563,7 +562,7 @@ class Runner:
             if spec is None:
                 raise SetupError("--emulator none needs the hand's bus (--interface/--channel)")
             self._bus_spec = spec
-            peer = Hardware(spec)
+            peer = PassivePeer(f"real hand on {spec.describe()}")
             self.notes.append("real hardware: the scenario's plant: section is ignored")
         try:
             bus = open_bus(spec)

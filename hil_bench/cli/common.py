@@ -47,6 +47,24 @@ def bus_options(f: F) -> F:
     return f
 
 
+def execution_options(f: F) -> F:
+    """Where the independent lock-step runs of ``compare`` and ``sweep`` execute."""
+    f = click.option(
+        "--dask",
+        "dask_address",
+        default=None,
+        metavar="ADDRESS|local",
+        help="Run on a Dask cluster (tcp://host:8786), or 'local' for a LocalCluster "
+        "on 127.0.0.1. Needs the 'dask' extra.",
+    )(f)
+    return click.option(
+        "--workers",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Local worker processes (default: the number of cores; 1 = serial).",
+    )(f)
+
+
 def bus_spec(
     interface: str | None,
     channel: str | None,

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED
+from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, execution_options
 from hil_bench.compare import CONTROLLERS, console_text, run_compare
 from hil_bench.scenario import ScenarioError
 from hil_bench.sweep import ExecutorError
@@ -59,19 +59,7 @@ Examples:
     help="Folder for compare.json, compare.md, compare.png and compare.rrd "
     "(default: runs/<time>-compare-<scenario>).",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Local worker processes (default: the number of cores; 1 = serial).",
-)
-@click.option(
-    "--dask",
-    "dask_address",
-    default=None,
-    metavar="ADDRESS|local",
-    help="Run the runs on a Dask cluster, or 'local' (needs the 'dask' extra).",
-)
+@execution_options
 @click.option(
     "--set",
     "overrides",

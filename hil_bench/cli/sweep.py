@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED
+from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, execution_options
 from hil_bench.scenario import ScenarioError
 from hil_bench.sweep import (
     DEFAULT_BAND_PCT,
@@ -153,20 +153,7 @@ Examples:
     metavar="KEY.PATH=VALUE",
     help="Override a scenario key for every run (validated like the file).",
 )
-@click.option(
-    "--workers",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Local worker processes (default: the number of cores; 1 = serial).",
-)
-@click.option(
-    "--dask",
-    "dask_address",
-    default=None,
-    metavar="ADDRESS|local",
-    help="Run on a Dask cluster (tcp://host:8786), or 'local' for a LocalCluster "
-    "on 127.0.0.1. Needs the 'dask' extra.",
-)
+@execution_options
 @click.option(
     "--out",
     "out_dir",
