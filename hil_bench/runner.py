@@ -65,7 +65,7 @@ from hil_bench.protocol import (
 from hil_bench.replay import ReplayBus, ReplayError
 from hil_bench.report import write_report
 from hil_bench.scenario import Scenario, reference_arrays
-from hil_bench.trace import COL, COLUMNS, Event, RerunTrace, TraceBuffer
+from hil_bench.trace import COL, COLUMNS, Event, ProcessTrace, RerunTrace, TraceBuffer
 
 
 class SetupError(Exception):
@@ -156,7 +156,7 @@ class Runner:
         self.latency_us: list[float] = []
         self.rtt_us: list[float] = []
         self._interrupted = False
-        self.trace: RerunTrace | None = None
+        self.trace: RerunTrace | ProcessTrace | None = None
         self._bus_spec: BusSpec | None = None
         self.wall = MonotonicClock(spin_ns=0)  # timeouts on peers that run on their own
         self.canlog: TrafficLog | None = None
@@ -586,7 +586,9 @@ class Runner:
             and opt.recording
             and (run_dir is not None or opt.spawn or opt.connect)
         ):
-            self.trace = RerunTrace(
+            # Real time: the writer gets its own process, so it cannot hold the loop's GIL.
+            writer = RerunTrace if self.lockstep else ProcessTrace
+            self.trace = writer(
                 run_dir / "trace.rrd" if run_dir else None,
                 root=opt.root,
                 spawn=opt.spawn,

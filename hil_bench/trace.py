@@ -15,6 +15,7 @@ import queue
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -217,11 +218,14 @@ class RerunTrace:
             )
 
     def _send_rows(self, buf: TraceBuffer, start: int, end: int, root: str | None) -> None:
-        if end <= start:
-            return
+        if end > start:
+            self._send_block(buf.data[start:end], start, root)
+
+    def _send_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
+        """Rows ``block`` (cycles ``start``...) as one column batch per entity."""
         self._send_static(root)
-        block = buf.data[start:end]
-        n = end - start
+        n = len(block)
+        end = start + n
         t_ns = np.round(block[:, COL["t_s"]] * 1e9).astype(np.int64)
         indexes = [
             rr.TimeColumn("sim_time", duration=t_ns.astype("timedelta64[ns]")),
@@ -263,3 +267,101 @@ class RerunTrace:
                 self.error = exc
             finally:
                 self.rec.disconnect()
+
+
+def _writer_process(
+    items: Any, result: Any, path: Path | None, kwargs: dict[str, Any]
+) -> None:  # pragma: no cover - runs in the writer process
+    """The recording's writer, in a process of its own (see ``ProcessTrace``)."""
+    import signal
+
+    from hil_bench.isolation import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's to handle
+    die_with_parent()
+    trace = RerunTrace(path, **kwargs)
+    error: str | None = None
+    while True:
+        item = items.get()
+        if item is None:
+            break
+        try:
+            if item[0] == "rows":
+                trace._send_block(item[1], item[2], item[3])
+            else:
+                trace._send_event(item[1], item[2])
+        except Exception as exc:
+            error = repr(exc)
+    trace.close()
+    result.put(error or (repr(trace.error) if trace.error else None))
+
+
+class ProcessTrace:
+    """``RerunTrace`` with its writer in a separate process, for real-time runs.
+
+    Rerun's ``send_columns`` holds the GIL for ≈0.9 ms a batch (≈100 µs fixed
+    per entity), which a writer *thread* passes on to the 1 kHz loop as
+    lateness: measured p99 49 µs without the recording against 501 µs with it.
+    Here the loop only copies finished rows into a ``multiprocessing`` queue.
+    """
+
+    def __init__(
+        self,
+        path: Path | None,
+        *,
+        root: str = "",
+        spawn: bool = False,
+        connect: str | None = None,
+        flush_rows: int = 100,
+    ) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self.root = root.strip("/")
+        self.flush_rows = flush_rows
+        self.error: BaseException | None = None
+        self._flushed = 0
+        self._items = ctx.Queue()
+        self._result = ctx.Queue()
+        self._proc = ctx.Process(
+            target=_writer_process,
+            name="rerun-writer",
+            args=(
+                self._items,
+                self._result,
+                path,
+                {"root": root, "spawn": spawn, "connect": connect},
+            ),
+            daemon=True,
+        )
+        self._proc.start()
+
+    def rows_ready(self, buf: TraceBuffer, root: str | None = None) -> None:
+        if buf.rows - self._flushed >= self.flush_rows:
+            self._items.put(
+                ("rows", buf.data[self._flushed : buf.rows].copy(), self._flushed, root)
+            )
+            self._flushed = buf.rows
+
+    def event(self, ev: Event, root: str | None = None) -> None:
+        self._items.put(("event", ev, root))
+
+    def finish(self, buf: TraceBuffer, root: str | None = None) -> None:
+        if buf.rows > self._flushed:
+            self._items.put(
+                ("rows", buf.data[self._flushed : buf.rows].copy(), self._flushed, root)
+            )
+        self._flushed = 0
+
+    def close(self, timeout_s: float = 60.0) -> None:
+        if not self._proc.is_alive() and self._proc.exitcode is not None:
+            return
+        self._items.put(None)
+        try:
+            message = self._result.get(timeout=timeout_s)
+        except queue.Empty:
+            message = "the recording's writer process did not finish"
+            self._proc.terminate()
+        self._proc.join(5.0)
+        if message:
+            self.error = RuntimeError(message)

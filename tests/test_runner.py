@@ -297,9 +297,82 @@ def test_an_unreachable_viewer_does_not_hang_or_lose_the_run(tmp_path):
     """Regression: --connect to a viewer that is not running hung at the final flush,
     and the report (written after closing the recording) was never written."""
     sc = load_scenario(SC / "glass_plate_contact.yaml")
-    r = run_scenario(sc, RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.2,
-                                    connect="rerun+http://127.0.0.1:9/proxy"))
+    r = run_scenario(
+        sc,
+        RunOptions(
+            out_dir=tmp_path,
+            handle_sigint=False,
+            duration_s=0.2,
+            connect="rerun+http://127.0.0.1:9/proxy",
+        ),
+    )
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["recording_error"]  # the viewer was never reached; the report says so
     assert r.report["stop"]["motors_disabled"]
     list(rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream())
+
+
+def test_realtime_recording_from_the_writer_process_is_complete(tmp_path):
+    """Real time logs to Rerun from a separate process (the GIL stays with the loop);
+    the file must still hold every cycle of every entity."""
+    sc = load_scenario(
+        SC / "glass_plate_contact.yaml",
+        ["mode=realtime", "dsp.watchdog_ms=100", "host.reference_floor_max_s=0.1"],
+    )
+    r = run_scenario(sc, RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.4))
+    assert r.report["recording_error"] is None
+    rows: dict[str, int] = {}
+    for chunk in rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream():
+        if not chunk.is_static and not str(chunk.entity_path).startswith("/events"):
+            p = str(chunk.entity_path)
+            rows[p] = rows.get(p, 0) + chunk.to_record_batch().num_rows
+    assert all(rows.get("/" + e) == r.report["timing"]["cycles"] == 400 for e in SERIES), rows
+
+
+def test_sigint_in_realtime_keeps_the_recording_from_the_writer_process(tmp_path):
+    out = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hil_bench",
+            "run",
+            str(SC / "glass_plate_contact.yaml"),
+            "--mode",
+            "realtime",
+            "--set",
+            "duration_s=120",
+            "--set",
+            "expect.switch=null",
+            "--set",
+            "dsp.watchdog_ms=100",
+            "--set",
+            "host.reference_floor_max_s=0.1",
+            "--out",
+            str(out),
+            "-q",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for _ in range(600):
+            if out.exists() and any(out.glob("*/traffic.log")):
+                break
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    run_dir = next(out.glob("*-glass_plate_contact"))
+    rep = json.loads((run_dir / "report.json").read_text())
+    assert rep["aborted"] and rep["stop"]["motors_disabled"] and rep["recording_error"] is None
+    n = sum(
+        c.to_record_batch().num_rows
+        for c in rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream()
+        if str(c.entity_path) == "/actuators/command_nmm" and not c.is_static
+    )
+    assert n == rep["timing"]["cycles"] > 100
