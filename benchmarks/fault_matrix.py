@@ -104,24 +104,31 @@ def realtime_flood(duration_s: float) -> list[str]:
 
     path = ROOT / "scenarios" / "fault_bus_flood.yaml"
     rows = []
-    for label, overrides in (("without flood", ["faults=[]"]), ("12 kHz flood", [])):
+    runs = (
+        ("without flood", ["faults=[]"]),
+        ("3 kHz flood (≈1x the cyclic frame rate)", ["faults.0.rate_hz=3000"]),
+        ("12 kHz flood (the scenario's, ≈4x)", []),
+    )
+    for label, overrides in runs:
         sc = load_scenario(path, ["mode=realtime", *overrides])
         rep = run_scenario(
             sc, RunOptions(recording=False, handle_sigint=False, duration_s=duration_s)
         ).report
         t = rep["timing"]
         lat = t["lateness_us"] or {}
+        ended = rep["stop_reason"] or rep["abort_reason"] or "?"
         rows.append(
-            f"| {label} | {_fmt(lat.get('p50'), 0)} | {_fmt(lat.get('p99'), 0)} | "
+            f"| {label} | {t['cycles']} | {_fmt(lat.get('p50'), 0)} | {_fmt(lat.get('p99'), 0)} | "
             f"{_fmt(lat.get('max'), 0)} | {t['missed_deadlines']} | {rep['frames']['missing']} | "
-            f"{rep['frames']['rejected']} |"
+            f"{rep['frames']['rejected']} | {ended.split(' on virtual')[0]} |"
         )
     return [
         f"Bus flood in real time ({duration_s:g} s of `fault_bus_flood`, this machine, this run; "
         "send lateness of the host loop against its absolute deadlines):",
         "",
-        "| run | p50 µs | p99 µs | max µs | missed deadlines | missing answers | rejected |",
-        "|---|---|---|---|---|---|---|",
+        "| run | cycles | p50 µs | p99 µs | max µs | missed deadlines | missing answers "
+        "| rejected | ended |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
 
