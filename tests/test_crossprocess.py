@@ -202,3 +202,31 @@ def test_killing_the_runner_lets_the_watchdog_disable_the_motors(tmp_path):
     assert gap_ms >= 10.0  # it tripped on its own 10 ms watchdog, not on the kill
     assert "state FAULT" in log.splitlines()[-1]
     assert not pids("firmware_emulator", "239.74.163.14")
+
+
+def test_a_frozen_emulator_sigstop_then_sigcont_ends_in_a_safe_stop(tmp_path):
+    """The DSP process freezes (SIGSTOP) for 0.3 s: the host runs out of valid data,
+    stops safely and keeps its report; once thawed (SIGCONT) the DSP finds the host's
+    DISABLE (or its own watchdog) and takes the motors off."""
+    proc = bench([*UDP, "--channel", "239.74.163.15", "--set", "duration_s=120",
+                  "--set", "expect.switch=null", "-q"], tmp_path)
+    try:
+        wait_for(lambda: log_has(tmp_path, "READY->ENABLED"), "the emulator to be enabled")
+        time.sleep(0.5)
+        (emu,) = pids("firmware_emulator", "239.74.163.15")
+        os.kill(emu, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(emu, signal.SIGCONT)
+        _, err = proc.communicate(timeout=60)
+        wait_for(lambda: log_has(tmp_path, "stopped:"), "the emulator to stop")
+    finally:
+        proc.kill()
+    assert proc.returncode == 1, err
+    run_dir = next(p for p in tmp_path.iterdir() if p.is_dir())
+    rep = json.loads((run_dir / "report.json").read_text())
+    assert rep["aborted"]
+    assert "sensor data for 6" in rep["abort_reason"], rep["abort_reason"]
+    log = (run_dir / "emulator.log").read_text()
+    assert "ENABLED->READY: disable requested" in log or "ENABLED->FAULT" in log, log
+    assert "state ENABLED" not in log.splitlines()[-1]
+    list(rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream())
