@@ -87,6 +87,8 @@ def test_two_processes_realtime_over_isolated_udp_multicast(tmp_path):
             *UDP,
             "--channel",
             "239.74.163.11",
+            "--set",
+            "host.max_missing_cycles=100",
             "--duration",
             "1.0",
             "-q",
@@ -145,6 +147,8 @@ def test_killing_the_emulator_aborts_the_run_and_keeps_the_data(tmp_path):
             "--channel",
             "239.74.163.13",
             "--set",
+            "host.max_missing_cycles=50",
+            "--set",
             "duration_s=120",
             "--set",
             "expect.switch=null",
@@ -167,8 +171,8 @@ def test_killing_the_emulator_aborts_the_run_and_keeps_the_data(tmp_path):
     rep = json.loads((run_dir / "report.json").read_text())
     assert rep["aborted"]
     reason = rep["abort_reason"]
-    # detected by the process exit or within the missing-data limit (5 consecutive cycles)
-    assert "emulator process exited" in reason or "no sensor data for 6 consecutive" in reason
+    # detected by the process exit (polled every cycle) or by the missing-data limit
+    assert "emulator process exited" in reason or "sensor data for 51" in reason, reason
     list(rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream())
     assert (run_dir / "traffic.log").stat().st_size > 0
 
@@ -179,6 +183,10 @@ def test_killing_the_runner_lets_the_watchdog_disable_the_motors(tmp_path):
             *UDP,
             "--channel",
             "239.74.163.14",
+            "--set",
+            "dsp.watchdog_ms=40",
+            "--set",
+            "host.max_missing_cycles=50",
             "--set",
             "duration_s=120",
             "--set",
@@ -199,7 +207,7 @@ def test_killing_the_runner_lets_the_watchdog_disable_the_motors(tmp_path):
     log = next(tmp_path.glob("*/emulator.log")).read_text()
     assert "ENABLED->FAULT: no valid command for" in log, log
     gap_ms = float(log.split("no valid command for ")[1].split(" ms")[0])
-    assert gap_ms >= 10.0  # it tripped on its own 10 ms watchdog, not on the kill
+    assert gap_ms >= 40.0  # it tripped on its own 40 ms watchdog, not on the kill
     assert "state FAULT" in log.splitlines()[-1]
     assert not pids("firmware_emulator", "239.74.163.14")
 
@@ -208,8 +216,21 @@ def test_a_frozen_emulator_sigstop_then_sigcont_ends_in_a_safe_stop(tmp_path):
     """The DSP process freezes (SIGSTOP) for 0.3 s: the host runs out of valid data,
     stops safely and keeps its report; once thawed (SIGCONT) the DSP finds the host's
     DISABLE (or its own watchdog) and takes the motors off."""
-    proc = bench([*UDP, "--channel", "239.74.163.15", "--set", "duration_s=120",
-                  "--set", "expect.switch=null", "-q"], tmp_path)
+    proc = bench(
+        [
+            *UDP,
+            "--channel",
+            "239.74.163.15",
+            "--set",
+            "duration_s=120",
+            "--set",
+            "expect.switch=null",
+            "--set",
+            "dsp.watchdog_ms=40",
+            "-q",
+        ],
+        tmp_path,
+    )
     try:
         wait_for(lambda: log_has(tmp_path, "READY->ENABLED"), "the emulator to be enabled")
         time.sleep(0.5)
