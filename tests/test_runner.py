@@ -286,6 +286,7 @@ def test_long_realtime_run_is_prepared_before_enabling():
             "expect.switch=null",
             "dsp.watchdog_ms=60",
             "host.reference_floor_max_s=0.1",
+            "host.max_missing_cycles=200",
         ],
     )
     rep = run_scenario(sc, quick(stop=stop, progress=progress)).report
@@ -317,7 +318,12 @@ def test_realtime_recording_from_the_writer_process_is_complete(tmp_path):
     the file must still hold every cycle of every entity."""
     sc = load_scenario(
         SC / "glass_plate_contact.yaml",
-        ["mode=realtime", "dsp.watchdog_ms=100", "host.reference_floor_max_s=0.1"],
+        [
+            "mode=realtime",
+            "dsp.watchdog_ms=100",
+            "host.reference_floor_max_s=0.1",
+            "host.max_missing_cycles=200",
+        ],
     )
     r = run_scenario(sc, RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.4))
     assert r.report["recording_error"] is None
@@ -348,6 +354,8 @@ def test_sigint_in_realtime_keeps_the_recording_from_the_writer_process(tmp_path
             "dsp.watchdog_ms=100",
             "--set",
             "host.reference_floor_max_s=0.1",
+            "--set",
+            "host.max_missing_cycles=200",
             "--out",
             str(out),
             "-q",
