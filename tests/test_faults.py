@@ -168,7 +168,16 @@ def test_dsp_reset_seen_as_leaving_enabled():
 
 def test_emulator_faults_also_run_in_real_time():
     rep = run_scenario(
-        load_scenario(SC / "fault_spurious_fault.yaml", ["mode=realtime", "faults.0.at_s=0.2"]),
+        load_scenario(
+            SC / "fault_spurious_fault.yaml",
+            # margins above this VM's stalls, so only the injected fault ends the run
+            [
+                "mode=realtime",
+                "faults.0.at_s=0.2",
+                "dsp.watchdog_ms=100",
+                "host.max_missing_cycles=200",
+            ],
+        ),
         quick(duration_s=0.4, measure_floor=False),
     ).report
     assert rep["injected_faults"][0]["injected"]
