@@ -39,7 +39,7 @@ from hil_bench.checks import CheckResult
 from hil_bench.clock import Clock
 from hil_bench.control import Measurement, Phase, Reference
 from hil_bench.faultbus import FaultBus
-from hil_bench.faults import BusFlood, _BusFault, _Fault
+from hil_bench.faults import BusFlood, HostStall, _BusFault, _Fault
 from hil_bench.plausibility import Monitor
 from hil_bench.protocol import Check, Encoders, JointTorques, Received
 from hil_bench.scenario import Scenario
@@ -122,6 +122,17 @@ class Injection:
             self.faultbus = FaultBus(bus, self.bus_faults, self.clock, self.period_us, self.sc.seed)
             return self.faultbus
         return bus
+
+    def stall_mask(self, cycles: int) -> list[bool]:
+        """Per cycle: is the host loop frozen by a ``host_stall`` fault (no commands)?"""
+        mask = [False] * cycles
+        for f in self.faults:
+            if isinstance(f, HostStall):
+                a = round(f.start_s(self.period_us) * 1e6 / self.period_us)
+                end = f.end_s(self.period_us)
+                b = cycles if end == float("inf") else round(end * 1e6 / self.period_us)
+                mask[max(a, 0) : min(b, cycles)] = [True] * max(0, min(b, cycles) - max(a, 0))
+        return mask
 
     def arm(self, t0_ns: int) -> None:
         """The control loop starts: time zero of every fault, plausibility checks on."""

@@ -38,7 +38,6 @@ from hil_bench.checks.tracking import tracking_checks, tracking_metrics
 from hil_bench.clock import Clock, MonotonicClock, SimClock
 from hil_bench.control import Measurement, Reference
 from hil_bench.control import hybrid as controller
-from hil_bench.faults import HostStall
 from hil_bench.injection import Injection, InjectionError
 from hil_bench.peer import (
     InProcessEmulator,
@@ -326,20 +325,11 @@ class Runner:
         )
 
     # -- the loop ------------------------------------------------------------------------
-    def _stall_cycles(self) -> list[tuple[int, int]]:
-        out = []
-        for f in self.sc.faults:
-            if isinstance(f, HostStall):
-                a = round(f.start_s(self.sc.period_us) * 1e6 / self.sc.period_us)
-                end = f.end_s(self.sc.period_us)
-                b = self.cycles if end == float("inf") else round(end * 1e6 / self.sc.period_us)
-                out.append((a, b))
-        return out
-
     def _prepare(self) -> None:
         """Everything the loop needs that costs time, computed while the motors are off."""
         t_ref, ref_pos, ref_vel = reference_arrays(self.sc, self.cycles)
         self._refs = (ref_pos.tolist(), ref_vel.tolist(), t_ref.tolist())
+        self._stalled = self.inj.stall_mask(self.cycles)
 
     def _loop(self, bus: can.BusABC, peer: Peer) -> None:
         sc, clock, buf = self.sc, self.clock, self.buf
@@ -348,7 +338,7 @@ class Runner:
         period_ns = self.period_ns
         dt_s = sc.period_us * 1e-6
         rp, rv, tt = self._refs
-        stalls = self._stall_cycles()
+        stalled = self._stalled
         expected_faults = set(sc.expect.faults)
         max_missing = sc.host.max_missing_cycles
         lockstep = self.lockstep
@@ -391,14 +381,14 @@ class Runner:
             failure = peer.failure()
             if failure:
                 raise _Abort(failure)
-            if stalls and any(a <= k < b for a, b in stalls):
+            if stalled[k]:
                 # The command task is frozen; frames still arrive and are time-stamped,
                 # as a CAN controller's hardware timestamps would be.
                 peer.pump()
                 self._drain(bus)
                 data[k, COL["t_s"]] = tt[k]
                 buf.rows = k + 1
-                if k == 0 or not any(a <= k - 1 < b for a, b in stalls):
+                if k == 0 or not stalled[k - 1]:
                     self._event("fault_injected", "host stall: no commands sent", "WARN")
                 continue
             if not pumped:  # pumped: everything arrived during the last pump
@@ -499,8 +489,8 @@ class Runner:
                 out.torque_desired_nmm[1],
                 out.joint_nmm[0],
                 out.joint_nmm[1],
-                out.actuator_nmm[0],
-                out.actuator_nmm[1],
+                u1,  # what was sent, after the host-side limit
+                u2,
                 float(modes[0]),
                 float(modes[1]),
                 (woke - deadline) / 1000.0,

@@ -384,3 +384,12 @@ def test_sigint_in_realtime_keeps_the_recording_from_the_writer_process(tmp_path
         if str(c.entity_path) == "/actuators/command_nmm" and not c.is_static
     )
     assert n == rep["timing"]["cycles"] > 100
+
+
+def test_the_trace_records_the_commands_sent_after_the_host_limit():
+    """Regression: the trace stored the controller's commands, not the clipped ones sent."""
+    sc = load_scenario(SC / "glass_plate_contact.yaml", ["host.torque_limit_nmm=40"])
+    r = run_scenario(sc, quick(duration_s=0.3))
+    assert r.report["host"]["torque_limited_cycles"] > 0
+    sent = np.abs(np.concatenate([r.trace.column("cmd1_nmm"), r.trace.column("cmd2_nmm")]))
+    assert np.nanmax(sent) <= 40.0
