@@ -47,6 +47,36 @@ def bus_options(f: F) -> F:
     return f
 
 
+def scenario_options(f: F) -> F:
+    """``--mode``, ``--seed`` and ``--set``: override scenario keys, validated like the file."""
+    f = click.option(
+        "--set",
+        "overrides",
+        multiple=True,
+        metavar="KEY.PATH=VALUE",
+        help="Override any scenario key (validated like the file). Repeatable.",
+    )(f)
+    f = click.option("--seed", type=int, default=None, help="Override the scenario's seed.")(f)
+    return click.option(
+        "--mode",
+        type=click.Choice(["lockstep", "realtime"]),
+        default=None,
+        help="Override the scenario's time mode.",
+    )(f)
+
+
+def scenario_overrides(
+    overrides: tuple[str, ...], mode: str | None, seed: int | None
+) -> tuple[str, ...]:
+    """The ``--set`` overrides plus ``--mode`` and ``--seed`` as overrides of their own."""
+    extra = list(overrides)
+    if mode is not None:
+        extra.append(f"mode={mode}")
+    if seed is not None:
+        extra.append(f"seed={seed}")
+    return tuple(extra)
+
+
 def execution_options(f: F) -> F:
     """Where the independent lock-step runs of ``compare`` and ``sweep`` execute."""
     f = click.option(

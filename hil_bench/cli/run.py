@@ -17,6 +17,8 @@ from hil_bench.cli.common import (
     bus_options,
     bus_spec,
     load_all,
+    scenario_options,
+    scenario_overrides,
 )
 from hil_bench.isolation import ENV_FLAG, IsolationError, run_isolated
 from hil_bench.report import junit_xml, summary, verdict, write_json
@@ -44,12 +46,7 @@ Examples:
 """
 )
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option(
-    "--mode",
-    type=click.Choice(["lockstep", "realtime"]),
-    default=None,
-    help="Override the scenario's time mode.",
-)
+@scenario_options
 @bus_options
 @click.option(
     "--emulator",
@@ -83,14 +80,6 @@ Examples:
     default=Path("runs"),
     show_default=True,
     help="One folder per scenario run goes here.",
-)
-@click.option("--seed", type=int, default=None, help="Override the scenario's seed.")
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY.PATH=VALUE",
-    help="Override any scenario key (validated like the file). Repeatable.",
 )
 @click.option(
     "--duration",
@@ -147,14 +136,10 @@ def run(
         except IsolationError as exc:
             click.echo(f"--isolate: {exc}", err=True)
             raise SystemExit(EXIT_INPUT) from None
-    extra = list(overrides)
-    if mode is not None:
-        extra.append(f"mode={mode}")
-    if seed is not None:
-        extra.append(f"seed={seed}")
+    extra = scenario_overrides(overrides, mode, seed)
     if duration is not None and duration <= 0:
         raise click.BadParameter("must be > 0", param_hint="--duration")
-    scenarios = load_all(files, tuple(extra))
+    scenarios = load_all(files, extra)
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     results: list[tuple[dict[str, Any], Path | None]] = []
     interrupted = False

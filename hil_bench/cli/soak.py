@@ -10,7 +10,14 @@ from types import FrameType
 
 import click
 
-from hil_bench.cli.common import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, load_all
+from hil_bench.cli.common import (
+    EXIT_FAIL,
+    EXIT_INPUT,
+    EXIT_INTERRUPTED,
+    load_all,
+    scenario_options,
+    scenario_overrides,
+)
 from hil_bench.soak import DEFAULT_MAX_RSS_GROWTH_MB, Sample
 from hil_bench.soak import soak as run_soak
 
@@ -26,20 +33,7 @@ Examples:
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("--minutes", type=float, default=None, help="Wall time to keep going.")
 @click.option("--runs", type=int, default=None, help="Or a number of runs.")
-@click.option(
-    "--mode",
-    type=click.Choice(["lockstep", "realtime"]),
-    default=None,
-    help="Override the scenario's time mode.",
-)
-@click.option("--seed", type=int, default=None, help="Override the scenario's seed.")
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY.PATH=VALUE",
-    help="Override any scenario key (validated like the file). Repeatable.",
-)
+@scenario_options
 @click.option(
     "--max-rss-growth-mb",
     type=float,
@@ -77,12 +71,8 @@ def soak(
         raise click.UsageError("give exactly one of --minutes or --runs")
     if (minutes is not None and minutes <= 0) or (runs is not None and runs < 1):
         raise click.UsageError("--minutes must be > 0 and --runs >= 1")
-    extra = list(overrides)
-    if mode is not None:
-        extra.append(f"mode={mode}")
-    if seed is not None:
-        extra.append(f"seed={seed}")
-    ((_, sc),) = load_all((file,), tuple(extra))
+    extra = scenario_overrides(overrides, mode, seed)
+    ((_, sc),) = load_all((file,), extra)
     stop = threading.Event()
     budget = minutes * 60 if minutes is not None else None
     step = every if every > 0 else (max(1, runs // 20) if runs else 0)
