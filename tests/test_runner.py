@@ -145,8 +145,9 @@ def test_stop_request_mid_run_keeps_report_and_recording(tmp_path):
     list(rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream())
 
 
-def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path):
-    out = tmp_path / "runs"
+def interrupted_cli_run(out: Path, args: list[str], ready: str, settle_s: float):
+    """Start ``hil-bench run`` on the paper's scenario, wait until ``ready`` exists in its
+    run folder and ``settle_s`` more, send SIGINT; returns (exit code, stderr, report, dir)."""
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -154,10 +155,7 @@ def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path)
             "hil_bench",
             "run",
             str(SC / "glass_plate_contact.yaml"),
-            "--set",
-            "duration_s=600",
-            "--set",
-            "expect.switch=null",
+            *args,
             "--out",
             str(out),
             "-q",
@@ -168,18 +166,27 @@ def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path)
     )
     try:
         for _ in range(600):  # wait until the run folder exists and the loop has started
-            if out.exists() and any(out.glob("*/trace.rrd")):
+            if out.exists() and any(out.glob(f"*/{ready}")):
                 break
             time.sleep(0.05)
-        time.sleep(0.5)
+        time.sleep(settle_s)
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr
     run_dir = next(out.glob("*-glass_plate_contact"))
-    rep = json.loads((run_dir / "report.json").read_text())
+    return proc.returncode, stderr, json.loads((run_dir / "report.json").read_text()), run_dir
+
+
+def test_sigint_on_the_cli_leaves_an_aborted_report_and_a_disabled_dsp(tmp_path):
+    rc, stderr, rep, run_dir = interrupted_cli_run(
+        tmp_path / "runs",
+        ["--set", "duration_s=600", "--set", "expect.switch=null"],
+        "trace.rrd",
+        0.5,
+    )
+    assert rc == 130, stderr
+    assert "Traceback" not in stderr
     assert rep["aborted"] and "interrupted" in rep["abort_reason"]
     assert rep["stop"]["motors_disabled"] is True
     list(rr.chunk.RrdReader(str(run_dir / "trace.rrd")).stream())
@@ -336,14 +343,9 @@ def test_realtime_recording_from_the_writer_process_is_complete(tmp_path):
 
 
 def test_sigint_in_realtime_keeps_the_recording_from_the_writer_process(tmp_path):
-    out = tmp_path / "runs"
-    proc = subprocess.Popen(
+    rc, stderr, rep, run_dir = interrupted_cli_run(
+        tmp_path / "runs",
         [
-            sys.executable,
-            "-m",
-            "hil_bench",
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
             "--mode",
             "realtime",
             "--set",
@@ -356,27 +358,11 @@ def test_sigint_in_realtime_keeps_the_recording_from_the_writer_process(tmp_path
             "host.reference_floor_max_s=0.1",
             "--set",
             "host.max_missing_cycles=200",
-            "--out",
-            str(out),
-            "-q",
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        "traffic.log",
+        1.0,
     )
-    try:
-        for _ in range(600):
-            if out.exists() and any(out.glob("*/traffic.log")):
-                break
-            time.sleep(0.05)
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 130, stderr
-    run_dir = next(out.glob("*-glass_plate_contact"))
-    rep = json.loads((run_dir / "report.json").read_text())
+    assert rc == 130, stderr
     assert rep["aborted"] and rep["stop"]["motors_disabled"] and rep["recording_error"] is None
     n = sum(
         c.to_record_batch().num_rows
