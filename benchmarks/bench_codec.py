@@ -25,29 +25,19 @@ from typing import Any
 import can
 import numpy as np
 
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    Fault,
-    Frame,
-    JointTorques,
-    Receiver,
-    Sender,
-    SensorStatus,
-)
+from hil_bench.bus import codec
 
 #: A typical frame of each type, with the node that sends it and the one that receives it.
-CASES: list[tuple[Frame, str, str]] = [
-    (ActuatorCommand((123.45, -678.9), (1, 0)), "HOST", "FINGER_DSP"),
-    (Encoders((12.345, 45.678), 7), "FINGER_DSP", "HOST"),
-    (JointTorques((-33.3, 250.05), SensorStatus.SENSOR2_SATURATED, 7), "FINGER_DSP", "HOST"),
-    (DspStatus(DspState.ENABLED, Fault.E2E, 12, 7, 1010), "FINGER_DSP", "HOST"),
-    (DspControl(DspRequest.ENABLE), "HOST", "FINGER_DSP"),
+CASES: list[tuple[codec.Frame, str, str]] = [
+    (codec.ActuatorCommand((123.45, -678.9), (1, 0)), "HOST", "FINGER_DSP"),
+    (codec.Encoders((12.345, 45.678), 7), "FINGER_DSP", "HOST"),
+    (
+        codec.JointTorques((-33.3, 250.05), codec.SensorStatus.SENSOR2_SATURATED, 7),
+        "FINGER_DSP",
+        "HOST",
+    ),
+    (codec.DspStatus(codec.DspState.ENABLED, codec.Fault.E2E, 12, 7, 1010), "FINGER_DSP", "HOST"),
+    (codec.DspControl(codec.DspRequest.ENABLE), "HOST", "FINGER_DSP"),
 ]
 CYCLE = ("ACTUATOR_CMD", "ENCODERS", "JOINT_TORQUES")
 
@@ -72,21 +62,23 @@ def timed_pair(
     return a / 1000.0, b / 1000.0
 
 
-def bench_case(frame: Frame, tx_node: str, rx_node: str, n: int) -> dict[str, tuple[Any, Any]]:
+def bench_case(
+    frame: codec.Frame, tx_node: str, rx_node: str, n: int
+) -> dict[str, tuple[Any, Any]]:
     """Per-call µs of encode and receive of ``frame``: (fast, cantools) for each."""
-    tx_fast, tx_ref = Sender(tx_node), Sender(tx_node, oracle=True)
+    tx_fast, tx_ref = codec.Sender(tx_node), codec.Sender(tx_node, oracle=True)
     enc = timed_pair(lambda i: tx_fast.encode(frame), lambda i: tx_ref.encode(frame), n)
     # Frames with consecutive counters; the warm-up and the timed calls use up to 2n.
-    source = Sender(tx_node)
+    source = codec.Sender(tx_node)
     msgs: list[can.Message] = [source.encode(frame) for _ in range(2 * n)]
-    rx_fast, rx_ref = Receiver(rx_node), Receiver(rx_node, oracle=True)
+    rx_fast, rx_ref = codec.Receiver(rx_node), codec.Receiver(rx_node, oracle=True)
     fast_feed, ref_feed = iter(msgs), iter(msgs)
 
     def fast_rx(i: int) -> None:
-        assert rx_fast.receive(next(fast_feed)).check is Check.OK
+        assert rx_fast.receive(next(fast_feed)).check is codec.Check.OK
 
     def ref_rx(i: int) -> None:
-        assert rx_ref.receive(next(ref_feed)).check is Check.OK
+        assert rx_ref.receive(next(ref_feed)).check is codec.Check.OK
 
     return {"encode": enc, "receive": timed_pair(fast_rx, ref_rx, n)}
 

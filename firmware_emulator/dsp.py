@@ -34,20 +34,8 @@ import can
 
 from firmware_emulator import plant, sensors
 from firmware_emulator.params import PlantParams
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    Fault,
-    JointTorques,
-    Receiver,
-    Sender,
-    SensorStatus,
-)
+from hil_bench.bus import frames
+from hil_bench.bus.codec import Receiver, Sender
 from hil_bench.core import transmission
 from hil_bench.core.declared import Declared, param
 
@@ -124,8 +112,8 @@ class Dsp:
         self.receiver = Receiver("FINGER_DSP", max_counter_gap=1)
         self.noise = sensors.NoiseSource(seed)
         self.plant_state = plant.initial_state(self.plant_params, initial_joint_deg)
-        self.state = DspState.BOOT
-        self.faults = Fault.NONE
+        self.state = frames.DspState.BOOT
+        self.faults = frames.Fault.NONE
         self.counters = DspCounters()
         self.events: list[DspEvent] = []
         #: Optional sensor fault injection (issue 7): maps a sample to a faulty one.
@@ -157,29 +145,33 @@ class Dsp:
 
     @property
     def enabled(self) -> bool:
-        return self.state is DspState.ENABLED
+        return self.state is frames.DspState.ENABLED
 
     # -- state machine -------------------------------------------------
-    def _set_state(self, new: DspState, now_ns: int, out: list[can.Message], why: str) -> None:
+    def _set_state(
+        self, new: frames.DspState, now_ns: int, out: list[can.Message], why: str
+    ) -> None:
         if new is self.state:
             return
         self.events.append(
             DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->{new.name}: {why}")
         )
         self.state = new
-        if new is not DspState.ENABLED:
+        if new is not frames.DspState.ENABLED:
             self._command = (0.0, 0.0)
         out.append(self._status_frame())
 
-    def _fault(self, bit: Fault, now_ns: int, out: list[can.Message], why: str) -> None:
+    def _fault(self, bit: frames.Fault, now_ns: int, out: list[can.Message], why: str) -> None:
         self.faults |= bit
         self.events.append(DspEvent(now_ns, DspEventKind.FAULT, f"{bit.name}: {why}"))
-        if self.state is DspState.FAULT:
+        if self.state is frames.DspState.FAULT:
             out.append(self._status_frame())
         else:
-            self._set_state(DspState.FAULT, now_ns, out, why)
+            self._set_state(frames.DspState.FAULT, now_ns, out, why)
 
-    def inject_fault(self, bit: Fault, now_ns: int, why: str = "injected") -> list[can.Message]:
+    def inject_fault(
+        self, bit: frames.Fault, now_ns: int, why: str = "injected"
+    ) -> list[can.Message]:
         """Raise a fault from outside (fault injection: a spurious fault)."""
         out: list[can.Message] = []
         self._fault(bit, now_ns, out, why)
@@ -189,8 +181,8 @@ class Dsp:
         """A DSP reset: back to BOOT, motors off, counters forgotten; the plant keeps its state."""
         out: list[can.Message] = []
         self.events.append(DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->BOOT: reset"))
-        self.state = DspState.BOOT
-        self.faults = Fault.NONE
+        self.state = frames.DspState.BOOT
+        self.faults = frames.Fault.NONE
         self._command = (0.0, 0.0)
         self._boot_ns = now_ns
         self._last_cmd_ns = None
@@ -201,9 +193,9 @@ class Dsp:
 
     # -- frames ---------------------------------------------------------
     def _status_frame(self) -> can.Message:
-        faults = self.faults | (Fault.E2E if self._e2e_since_status else Fault.NONE)
+        faults = self.faults | (frames.Fault.E2E if self._e2e_since_status else frames.Fault.NONE)
         msg = self.sender.encode(
-            DspStatus(
+            frames.DspStatus(
                 self.state,
                 faults,
                 self.counters.rejected,
@@ -216,44 +208,51 @@ class Dsp:
         self.counters.frames_sent += 1
         return msg
 
-    def _reject(self, check: Check) -> None:
+    def _reject(self, check: frames.Check) -> None:
         self.counters.rejected += 1
         key = check.value
         self.counters.rejected_by[key] = self.counters.rejected_by.get(key, 0) + 1
-        if check in (Check.BAD_CRC, Check.REPEATED_COUNTER, Check.SKIPPED_COUNTER, Check.BAD_DLC):
+        if check in (
+            frames.Check.BAD_CRC,
+            frames.Check.REPEATED_COUNTER,
+            frames.Check.SKIPPED_COUNTER,
+            frames.Check.BAD_DLC,
+        ):
             self._e2e_since_status = True
 
     def on_frame(self, msg: can.Message, now_ns: int) -> list[can.Message]:
         """Handle one received frame; returns the frames to send (never raises on bad data)."""
         out = self.on_time(now_ns)
         rx = self.receiver.receive(msg)
-        if rx.check is Check.NOT_FOR_US:
+        if rx.check is frames.Check.NOT_FOR_US:
             return out  # our own frame echoed back (udp_multicast)
-        if rx.check is not Check.OK:
+        if rx.check is not frames.Check.OK:
             self._reject(rx.check)
             return out
         frame = rx.frame
-        if isinstance(frame, ActuatorCommand):
+        if isinstance(frame, frames.ActuatorCommand):
             self._on_command(frame, now_ns, out)
-        elif isinstance(frame, DspControl):
+        elif isinstance(frame, frames.DspControl):
             self._on_control(frame, now_ns, out)
         return out
 
-    def _on_control(self, frame: DspControl, now_ns: int, out: list[can.Message]) -> None:
+    def _on_control(self, frame: frames.DspControl, now_ns: int, out: list[can.Message]) -> None:
         req = frame.request
-        if req is DspRequest.ENABLE and self.state is DspState.READY:
+        if req is frames.DspRequest.ENABLE and self.state is frames.DspState.READY:
             self._last_cmd_ns = now_ns  # the watchdog runs from the moment of enabling
-            self._set_state(DspState.ENABLED, now_ns, out, "enable requested")
-        elif req is DspRequest.DISABLE and self.state is DspState.ENABLED:
-            self._set_state(DspState.READY, now_ns, out, "disable requested")
-        elif req is DspRequest.RESET_FAULT and self.state is DspState.FAULT:
-            self.faults = Fault.NONE
-            self._set_state(DspState.READY, now_ns, out, "fault reset requested")
+            self._set_state(frames.DspState.ENABLED, now_ns, out, "enable requested")
+        elif req is frames.DspRequest.DISABLE and self.state is frames.DspState.ENABLED:
+            self._set_state(frames.DspState.READY, now_ns, out, "disable requested")
+        elif req is frames.DspRequest.RESET_FAULT and self.state is frames.DspState.FAULT:
+            self.faults = frames.Fault.NONE
+            self._set_state(frames.DspState.READY, now_ns, out, "fault reset requested")
         else:
             out.append(self._status_frame())  # answer a request that changes nothing
 
-    def _on_command(self, frame: ActuatorCommand, now_ns: int, out: list[can.Message]) -> None:
-        if self.state is DspState.BOOT:
+    def _on_command(
+        self, frame: frames.ActuatorCommand, now_ns: int, out: list[can.Message]
+    ) -> None:
+        if self.state is frames.DspState.BOOT:
             return
         if self._last_cmd_ns is not None:
             interval_us = (now_ns - self._last_cmd_ns) // 1000
@@ -261,7 +260,7 @@ class Dsp:
                 self._max_interval_us = int(interval_us)
         self._last_cmd_ns = now_ns
         self._last_cmd_counter = frame.counter
-        if self.state is DspState.ENABLED:
+        if self.state is frames.DspState.ENABLED:
             self._command = frame.torque_nmm
         self.counters.commands_applied += 1
         if self.mode == "lockstep":
@@ -290,13 +289,15 @@ class Dsp:
                 pending.popleft()
             sample = pending[0]
         self._last_sample = sample
-        status = SensorStatus.OK
+        status = frames.SensorStatus.OK
         if sample.saturated[0]:
-            status |= SensorStatus.SENSOR1_SATURATED
+            status |= frames.SensorStatus.SENSOR1_SATURATED
         if sample.saturated[1]:
-            status |= SensorStatus.SENSOR2_SATURATED
-        out.append(self.sender.encode(Encoders(sample.actuator_deg, cmd_counter)))
-        out.append(self.sender.encode(JointTorques(sample.joint_torque_nmm, status, cmd_counter)))
+            status |= frames.SensorStatus.SENSOR2_SATURATED
+        out.append(self.sender.encode(frames.Encoders(sample.actuator_deg, cmd_counter)))
+        out.append(
+            self.sender.encode(frames.JointTorques(sample.joint_torque_nmm, status, cmd_counter))
+        )
         self.counters.frames_sent += 2
 
     # -- time -----------------------------------------------------------
@@ -318,7 +319,7 @@ class Dsp:
             self._plant_ns = now_ns
 
     def _check_limits(self, now_ns: int, out: list[can.Message]) -> None:
-        if self.state is not DspState.ENABLED:
+        if self.state is not frames.DspState.ENABLED:
             return
         ps = self.plant_state
         margin = self.config.joint_limit_margin_deg
@@ -326,12 +327,12 @@ class Dsp:
             transmission.JOINT_RANGE_DEG, ps.joint_deg, ("abduction", "flexion"), strict=True
         ):
             if q < lo - margin or q > hi + margin:
-                self._fault(Fault.JOINT_LIMIT, now_ns, out, f"{name} at {q:.2f} deg")
+                self._fault(frames.Fault.JOINT_LIMIT, now_ns, out, f"{name} at {q:.2f} deg")
                 return
         limit = self.config.over_torque_nmm
         for t, name in zip(ps.link_torque_nmm, ("joint1", "joint2"), strict=True):
             if abs(t) > limit:
-                self._fault(Fault.OVER_TORQUE, now_ns, out, f"{name} torque {t:.0f} N·mm")
+                self._fault(frames.Fault.OVER_TORQUE, now_ns, out, f"{name} torque {t:.0f} N·mm")
                 return
 
     def on_time(self, now_ns: int) -> list[can.Message]:
@@ -339,16 +340,19 @@ class Dsp:
         out: list[can.Message] = [] if self.time_hook is None else self.time_hook(now_ns)
         if self.mode == "realtime":
             self._advance_realtime(now_ns)
-        if self.state is DspState.BOOT and now_ns - self._boot_ns >= self.config.boot_ms * 1e6:
-            self.receiver.resync()
-            self._set_state(DspState.READY, now_ns, out, "self-test passed")
         if (
-            self.state is DspState.ENABLED
+            self.state is frames.DspState.BOOT
+            and now_ns - self._boot_ns >= self.config.boot_ms * 1e6
+        ):
+            self.receiver.resync()
+            self._set_state(frames.DspState.READY, now_ns, out, "self-test passed")
+        if (
+            self.state is frames.DspState.ENABLED
             and self._last_cmd_ns is not None
             and now_ns - self._last_cmd_ns > self.config.watchdog_ms * 1e6
         ):
             gap_ms = (now_ns - self._last_cmd_ns) / 1e6
-            self._fault(Fault.WATCHDOG, now_ns, out, f"no valid command for {gap_ms:.1f} ms")
+            self._fault(frames.Fault.WATCHDOG, now_ns, out, f"no valid command for {gap_ms:.1f} ms")
         if now_ns >= self._next_status_ns:
             out.append(self._status_frame())
             hb = self._heartbeat_ns
@@ -360,8 +364,8 @@ class Dsp:
     def next_deadline_ns(self) -> int:
         """When ``on_time`` next has something to do (heartbeat or watchdog)."""
         deadline = self._next_status_ns
-        if self.state is DspState.ENABLED and self._last_cmd_ns is not None:
+        if self.state is frames.DspState.ENABLED and self._last_cmd_ns is not None:
             deadline = min(deadline, self._last_cmd_ns + int(self.config.watchdog_ms * 1e6) + 1)
-        if self.state is DspState.BOOT:
+        if self.state is frames.DspState.BOOT:
             deadline = min(deadline, self._boot_ns + int(self.config.boot_ms * 1e6))
         return deadline
