@@ -26,32 +26,14 @@ from dataclasses import dataclass, field
 
 import can
 
+from firmware_emulator import fault_kinds as kinds
 from firmware_emulator.dsp import Dsp
-from firmware_emulator.fault_kinds import (
-    DspReset,
-    EncoderFrozen,
-    EncoderGlitch,
-    FrictionChange,
-    PlateMove,
-    PlateRemove,
-    SpuriousFault,
-    TorqueNoise,
-    TorqueOffset,
-    TorqueSaturated,
-    TorqueStuck,
-    WatchdogShortened,
-)
 from firmware_emulator.sensors import SensorSample, output_noise_sigma_nmm
 from hil_bench.bus.frames import FAULT_NAMES
 from hil_bench.core.scheduled import ScheduledFault
 
 Pair = tuple[float, float]
 _BIT_BY_NAME = {name: bit for bit, name in FAULT_NAMES.items()}
-
-SensorFault = (
-    EncoderGlitch | EncoderFrozen | TorqueStuck | TorqueSaturated | TorqueOffset | TorqueNoise
-)
-TimedFault = DspReset | SpuriousFault | WatchdogShortened | PlateMove | PlateRemove | FrictionChange
 
 
 def _channels(sel: int | str) -> tuple[bool, bool]:
@@ -81,6 +63,17 @@ class _Item:
     rng: random.Random | None = None
 
 
+def _ends_now(item: _Item, rel_ns: int) -> bool:
+    """Applied, not yet over in the report, and its ``duration_s`` has run out at ``rel_ns``."""
+    rec = item.record
+    return (
+        rec.applied_ns is not None
+        and rec.reverted_ns is None
+        and item.end_ns is not None
+        and rel_ns >= item.end_ns
+    )
+
+
 class EmulatorFaults:
     """Schedule of emulator-side faults for one ``Dsp``; installs itself on its hooks."""
 
@@ -103,14 +96,11 @@ class EmulatorFaults:
                 spec.end_ns(period_us),
                 Applied(index, spec.kind_name()),
             )
-            if isinstance(spec, TorqueNoise):
+            if isinstance(spec, kinds.TorqueNoise):
                 item.rng = random.Random(seed * 1_000_003 + index)
-            if isinstance(spec, SensorFault):
-                self._sensor.append(item)
-            elif isinstance(spec, TimedFault):
-                self._timed.append(item)
-            else:
+            if not isinstance(spec, kinds.EMULATOR_FAULT_TYPES):
                 raise TypeError(f"{spec.kind_name()} is not an emulator fault")
+            (self._sensor if spec.target == "sensor" else self._timed).append(item)
         self.records = [i.record for i in sorted(self._sensor + self._timed, key=lambda i: i.index)]
         if self._sensor:
             dsp.sensor_hook = self._on_sample
@@ -133,33 +123,28 @@ class EmulatorFaults:
             if rec.applied_ns is None and rel >= item.start_ns:
                 rec.applied_ns = rel
                 out += self._apply(item, now_ns)
-            elif (
-                rec.applied_ns is not None
-                and rec.reverted_ns is None
-                and item.end_ns is not None
-                and rel >= item.end_ns
-            ):
+            elif _ends_now(item, rel):
                 rec.reverted_ns = rel
                 self._revert(item)
         return out
 
     def _apply(self, item: _Item, now_ns: int) -> list[can.Message]:
         dsp, spec, rec = self.dsp, item.spec, item.record
-        if isinstance(spec, DspReset):
+        if isinstance(spec, kinds.DspReset):
             rec.detail = f"DSP reset from {dsp.state.name}"
             return dsp.reset(now_ns)
-        if isinstance(spec, SpuriousFault):
+        if isinstance(spec, kinds.SpuriousFault):
             rec.detail = f"fault bit {spec.fault}"
             return dsp.inject_fault(_BIT_BY_NAME[spec.fault], now_ns, "injected: spurious fault")
-        if isinstance(spec, WatchdogShortened):
+        if isinstance(spec, kinds.WatchdogShortened):
             item.state["watchdog_ms"] = dsp.config.watchdog_ms
             dsp.config = dsp.config.model_copy(update={"watchdog_ms": spec.watchdog_ms})
             rec.detail = f"watchdog {item.state['watchdog_ms']:g} -> {spec.watchdog_ms:g} ms"
             return []
         pp = dsp.plant_params
-        if isinstance(spec, PlateMove | PlateRemove):
+        if isinstance(spec, kinds.PlateMove | kinds.PlateRemove):
             item.state["plate"] = pp.plate
-            if isinstance(spec, PlateRemove):
+            if isinstance(spec, kinds.PlateRemove):
                 plate = pp.plate.model_copy(update={"enabled": False})
                 rec.detail = "plate removed"
             else:
@@ -172,7 +157,7 @@ class EmulatorFaults:
                 rec.detail = f"plate {pp.plate.flexion_deg:g} -> {to:g} deg"
             dsp.plant_params = pp.model_copy(update={"plate": plate})
             return []
-        if isinstance(spec, FrictionChange):
+        if isinstance(spec, kinds.FrictionChange):
             f = spec.factor
             update: dict[str, object] = {}
             for name, on in zip(("actuator1", "actuator2"), _channels(spec.actuator), strict=True):
@@ -194,11 +179,11 @@ class EmulatorFaults:
 
     def _revert(self, item: _Item) -> None:
         dsp, spec = self.dsp, item.spec
-        if isinstance(spec, WatchdogShortened):
+        if isinstance(spec, kinds.WatchdogShortened):
             dsp.config = dsp.config.model_copy(update={"watchdog_ms": item.state["watchdog_ms"]})
-        elif isinstance(spec, PlateMove | PlateRemove):
+        elif isinstance(spec, kinds.PlateMove | kinds.PlateRemove):
             dsp.plant_params = dsp.plant_params.model_copy(update={"plate": item.state["plate"]})
-        elif isinstance(spec, FrictionChange):
+        elif isinstance(spec, kinds.FrictionChange):
             update = {k: v for k, v in item.state.items() if k.startswith("actuator")}
             dsp.plant_params = dsp.plant_params.model_copy(update=update)
 
@@ -217,23 +202,17 @@ class EmulatorFaults:
             rec.samples += 1
             sample = self._alter(item, sample)
         for item in self._sensor:  # note the end of sensor faults for the report
-            rec = item.record
-            if (
-                rec.applied_ns is not None
-                and rec.reverted_ns is None
-                and item.end_ns is not None
-                and rel >= item.end_ns
-            ):
-                rec.reverted_ns = rel
+            if _ends_now(item, rel):
+                item.record.reverted_ns = rel
         return sample
 
     def _alter(self, item: _Item, s: SensorSample) -> SensorSample:
         spec = item.spec
         sp = self.dsp.plant_params.sensors
-        if isinstance(spec, EncoderGlitch | EncoderFrozen):
+        if isinstance(spec, kinds.EncoderGlitch | kinds.EncoderFrozen):
             c1, c2 = _channels(spec.actuator)
             e1, e2 = s.actuator_deg
-            if isinstance(spec, EncoderGlitch):
+            if isinstance(spec, kinds.EncoderGlitch):
                 d = spec.counts * sp.encoder_resolution_deg
                 item.record.detail = f"{spec.counts:+d} counts ({d:+g} deg)"
                 return SensorSample(
@@ -245,12 +224,14 @@ class EmulatorFaults:
             return SensorSample(
                 (frozen[0] if c1 else e1, frozen[1] if c2 else e2), s.joint_torque_nmm, s.saturated
             )
-        assert isinstance(spec, TorqueStuck | TorqueSaturated | TorqueOffset | TorqueNoise)
+        assert isinstance(
+            spec, kinds.TorqueStuck | kinds.TorqueSaturated | kinds.TorqueOffset | kinds.TorqueNoise
+        )
         j1, j2 = _channels(spec.joint)
         t = list(s.joint_torque_nmm)
         sat = list(s.saturated)
         rng = sp.torque_range_nmm
-        if isinstance(spec, TorqueStuck):
+        if isinstance(spec, kinds.TorqueStuck):
             held = item.state.setdefault(
                 "stuck",
                 (spec.value_nmm, spec.value_nmm)
@@ -262,18 +243,18 @@ class EmulatorFaults:
             for j, on in enumerate((j1, j2)):
                 if on:
                     t[j] = float(held[j])
-        elif isinstance(spec, TorqueSaturated):
+        elif isinstance(spec, kinds.TorqueSaturated):
             value = rng if spec.sign == "positive" else -rng
             item.record.detail = f"saturated at {value:+g} N·mm"
             for j, on in enumerate((j1, j2)):
                 if on:
                     t[j], sat[j] = value, True
-        elif isinstance(spec, TorqueOffset | TorqueNoise):
+        elif isinstance(spec, kinds.TorqueOffset | kinds.TorqueNoise):
             lsb = sp.torque_lsb_nmm
             for j, on in enumerate((j1, j2)):
                 if not on:
                     continue
-                if isinstance(spec, TorqueOffset):
+                if isinstance(spec, kinds.TorqueOffset):
                     v = t[j] + spec.offset_nmm
                     item.record.detail = f"offset {spec.offset_nmm:+g} N·mm"
                 else:
