@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+from hil_bench.core.rtinfo import RealtimeInfo as RealtimeInfo  # part of the report
 from hil_bench.output.checkresult import CheckResult
 from hil_bench.output.trace import Event, EventKind
 
@@ -65,39 +66,6 @@ class Frames:
     dsp_rejected: int
     status: int
     error_frames: int = 0  # CAN error frames the controller reported (bus.canerror)
-
-
-@dataclass(frozen=True)
-class RealtimeInfo:
-    """``host.realtime``: the OS policy a real-time loop asked for and what was granted
-    (``hil_bench.run.realtime.Granted``); ``request`` "off": nothing was asked."""
-
-    request: str = "off"
-    policy: str | None = None  # "SCHED_FIFO" when granted
-    priority: int | None = None
-    loop_cpus: list[int] | None = None
-    emulator_cpu: int | None = None
-    mlock: bool = False
-    gc_frozen: bool = False
-    rttime_limit_ms: float | None = None
-    demoted: bool = False  # SIGXCPU: the loop ran without blocking past the limit
-    companions: int = 0  # threads given the same policy (the in-process emulator's DSP)
-    refused: list[str] = field(default_factory=list)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "request": self.request,
-            "policy": self.policy,
-            "priority": self.priority,
-            "loop_cpus": self.loop_cpus,
-            "emulator_cpu": self.emulator_cpu,
-            "mlock": self.mlock,
-            "gc_frozen": self.gc_frozen,
-            "rttime_limit_ms": self.rttime_limit_ms,
-            "demoted": self.demoted,
-            "companions": self.companions,
-            "refused": self.refused,
-        }
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,12 @@ import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Literal, Protocol
 
-RtRequest = Literal["off", "try", "require"]
+from hil_bench.core.rtinfo import RealtimeInfo, RtRequest
+
 RtPolicy = Literal["fifo", "rr"]
 
 _POLICIES: dict[str, int] = {
@@ -136,24 +137,8 @@ class LinuxOs:
         return restore
 
 
-@dataclass
-class Granted:
-    """What the OS granted; it goes into the report as ``host.realtime``."""
-
-    request: RtRequest
-    policy: str | None = None  # "SCHED_FIFO" when granted
-    priority: int | None = None
-    loop_cpus: list[int] | None = None
-    emulator_cpu: int | None = None
-    mlock: bool = False
-    gc_frozen: bool = False
-    rttime_limit_ms: float | None = None
-    demoted: bool = False  # SIGXCPU: the loop ran without blocking past the limit
-    companions: int = 0  # threads given the same policy (the in-process emulator's DSP)
-    refused: list[str] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+#: What the OS granted; it goes into the report as ``host.realtime``.
+Granted = RealtimeInfo
 
 
 def plan_cpus(settings: RtSettings, allowed: set[int]) -> tuple[int | None, int | None]:
@@ -184,6 +169,17 @@ def child_sched(settings: RtSettings) -> tuple[int, int] | None:
     return _POLICIES[settings.policy], settings.priority
 
 
+@dataclass
+class _Applying:
+    """One ``realtime_loop`` at work: what it asks, what it was granted, how to undo it."""
+
+    settings: RtSettings
+    api: OsApi
+    granted: Granted
+    undo: list[Callable[[], None]] = field(default_factory=list)  # all of it, at the end
+    demote: list[Callable[[], None]] = field(default_factory=list)  # the policy, on SIGXCPU
+
+
 @contextmanager
 def realtime_loop(
     settings: RtSettings,
@@ -204,13 +200,11 @@ def realtime_loop(
     if settings.request == "off":
         yield granted
         return
-    api = osapi or LinuxOs()
-    undo: list[Callable[[], None]] = []
+    a = _Applying(settings, osapi or LinuxOs(), granted)
     try:
-        demote: list[Callable[[], None]] = []
-        _apply(settings, api, granted, undo, demote)
+        _apply(a)
         if granted.policy is not None:
-            _companions(settings, api, granted, undo, demote, companions)
+            _companions(a, companions)
         if granted.refused:
             text = "real time: " + "; ".join(granted.refused)
             if settings.request == "require":
@@ -218,18 +212,13 @@ def realtime_loop(
             warn(text + " (going on without it)")
         yield granted
     finally:
-        for step in reversed(undo):  # each one, even if another fails (a thread that ended)
+        for step in reversed(a.undo):  # each one, even if another fails (a thread that ended)
             with suppress(OSError):
                 step()
 
 
-def _apply(
-    settings: RtSettings,
-    api: OsApi,
-    granted: Granted,
-    undo: list[Callable[[], None]],
-    demote: list[Callable[[], None]],
-) -> None:
+def _apply(a: _Applying) -> None:
+    settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
     allowed = api.get_affinity()
     loop_cpu, emu_cpu = plan_cpus(settings, allowed)
     granted.emulator_cpu = emu_cpu
@@ -271,18 +260,13 @@ def _apply(
     demote.append(restore)
     granted.policy = f"SCHED_{settings.policy.upper()}"
     granted.priority = settings.priority
-    _guard_rttime(settings, api, granted, undo, demote)
+    _guard_rttime(a)
 
 
-def _guard_rttime(
-    settings: RtSettings,
-    api: OsApi,
-    granted: Granted,
-    undo: list[Callable[[], None]],
-    demote: list[Callable[[], None]],
-) -> None:
+def _guard_rttime(a: _Applying) -> None:
     """Soft RLIMIT_RTTIME + a SIGXCPU handler that demotes the loop and its companion
     threads (``demote`` is filled on): no unbounded spin under SCHED_FIFO."""
+    settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
 
     def on_sigxcpu() -> None:
         granted.demoted = True
@@ -308,14 +292,8 @@ def _guard_rttime(
     granted.rttime_limit_ms = limit_us / 1000
 
 
-def _companions(
-    settings: RtSettings,
-    api: OsApi,
-    granted: Granted,
-    undo: list[Callable[[], None]],
-    demote: list[Callable[[], None]],
-    tids: Sequence[int],
-) -> None:
+def _companions(a: _Applying, tids: Sequence[int]) -> None:
+    settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
     for tid in tids:
         try:
             old_cpus = api.get_affinity(tid)
