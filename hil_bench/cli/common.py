@@ -101,6 +101,21 @@ def viewer_url_ok(url: str | None) -> None:
         )
 
 
+def path_option(
+    flag: str, dest: str, help: str, default: Path | None = None, **kwargs: Any
+) -> Callable[[F], F]:
+    """An option naming a file or folder (``Path``); a default is shown in the help."""
+    kwargs.setdefault("type", click.Path(path_type=Path))
+    return click.option(
+        flag, dest, default=default, show_default=default is not None, help=help, **kwargs
+    )
+
+
+def set_option(help: str) -> Callable[[F], F]:
+    """``--set KEY.PATH=VALUE``, repeatable: a scenario key overridden (validated like the file)."""
+    return click.option("--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE", help=help)
+
+
 def bus_options(f: F) -> F:
     """python-can's own terms for choosing a bus."""
     for opt in reversed(
@@ -139,13 +154,7 @@ def bus_options(f: F) -> F:
 
 def scenario_options(f: F) -> F:
     """``--mode``, ``--seed`` and ``--set``: override scenario keys, validated like the file."""
-    f = click.option(
-        "--set",
-        "overrides",
-        multiple=True,
-        metavar="KEY.PATH=VALUE",
-        help="Override any scenario key (validated like the file). Repeatable.",
-    )(f)
+    f = set_option("Override any scenario key (validated like the file). Repeatable.")(f)
     f = click.option(
         "--seed",
         type=click.IntRange(0, 2**32 - 1),

@@ -2,30 +2,24 @@
 
 from __future__ import annotations
 
-import contextlib
-import datetime as _dt
 import shlex
 from pathlib import Path
 from typing import Any
 
 import click
 
+from hil_bench.cli.batch import batch_exits, batch_out_dir
 from hil_bench.cli.common import (
     EXIT_FAIL,
-    EXIT_INPUT,
     EXIT_INTERRUPTED,
     execution_options,
     in_file_ok,
-    input_error,
-    not_written,
-    out_dir_ok,
+    path_option,
+    set_option,
 )
 from hil_bench.experiments.compare import CONTROLLERS, console_text, run_compare
-from hil_bench.experiments.sweep import ExecutorError
 from hil_bench.output.eta import Eta
-from hil_bench.output.paths import make_run_dir
 from hil_bench.output.trace import rrd_problem
-from hil_bench.scenario.schema import ScenarioError
 
 
 def _progress(eta: Eta | None = None) -> Any:
@@ -79,36 +73,27 @@ Examples:
     show_default=True,
     help="Repeat over this many seeds (scenario seed, +1, ...): mean ± std.",
 )
-@click.option(
+@path_option(
     "--out",
     "out_dir",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Folder for compare.json, compare.md, compare.png and compare.rrd "
+    "Folder for compare.json, compare.md, compare.png and compare.rrd "
     "(default: runs/<time>-compare-<scenario>).",
 )
 @execution_options
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY.PATH=VALUE",
-    help="Override a scenario key for both controllers. Repeatable.",
-)
+@set_option("Override a scenario key for both controllers. Repeatable.")
 @click.option(
     "--ablation/--no-ablation",
     default=True,
     show_default=True,
     help="Also run the ablation (Controller 1 + each ingredient alone, + all).",
 )
-@click.option(
+@path_option(
     "--resume",
     "resume_dir",
-    type=click.Path(path_type=Path, file_okay=False),
-    default=None,
-    metavar="DIR",
-    help="Continue an interrupted comparison in DIR (same scenario and options): "
+    "Continue an interrupted comparison in DIR (same scenario and options): "
     "runs already in DIR/results.jsonl are not repeated.",
+    type=click.Path(path_type=Path, file_okay=False),
+    metavar="DIR",
 )
 @click.option(
     "--robustness",
@@ -147,15 +132,10 @@ def compare(
         if not resume_dir.is_dir():
             raise click.BadParameter(f"{resume_dir}: no such folder", param_hint="--resume")
         out_dir = resume_dir
-    if out_dir is None:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        try:
-            out_dir = make_run_dir(Path("runs"), f"{stamp}-compare-{scenario.stem}")
-        except OSError as exc:
-            raise input_error(f"cannot create a folder in runs/: {exc}") from None
-    else:
-        out_dir_ok(out_dir, "--out" if resume_dir is None else "--resume")
-    try:
+    out_dir = batch_out_dir(
+        out_dir, "compare", scenario, "--out" if resume_dir is None else "--resume"
+    )
+    with batch_exits(out_dir, "interrupted"):
         result = run_compare(
             scenario,
             seeds=seeds,
@@ -169,18 +149,6 @@ def compare(
             progress=None if quiet else _progress(),
             resume=resume_dir is not None,
         )
-    except ScenarioError as exc:
-        with contextlib.suppress(OSError):
-            out_dir.rmdir()  # only if still empty: bad input leaves no folder behind
-        raise input_error(str(exc)) from None
-    except ExecutorError as exc:
-        click.echo(str(exc), err=True)
-        raise SystemExit(EXIT_INPUT) from None
-    except OSError as exc:  # an output could not be written (disk full)
-        raise not_written(exc.filename or out_dir, exc) from None
-    except KeyboardInterrupt:
-        click.echo("interrupted", err=True)
-        raise SystemExit(EXIT_INTERRUPTED) from None
     doc = result.document
     rrd = rrd_problem(out_dir / "compare.rrd")
     if rrd is not None:

@@ -8,7 +8,15 @@ from pathlib import Path
 
 import click
 
-from hil_bench.cli.common import EXIT_FAIL, in_file_ok, input_error, load_all, out_dir_ok
+from hil_bench.cli.common import (
+    EXIT_FAIL,
+    in_file_ok,
+    input_error,
+    load_all,
+    out_dir_ok,
+    path_option,
+    set_option,
+)
 from hil_bench.output.paths import make_run_dir
 from hil_bench.output.report import summary
 from hil_bench.run.runner import RunOptions, SetupError, run_scenario
@@ -22,23 +30,15 @@ Example:
 """
 )
 @click.argument("log", type=click.Path(path_type=Path))
-@click.option(
+@path_option(
     "--scenario",
     "scenario_file",
+    "The scenario the log was recorded with (references, controller, expectations).",
     required=True,
-    type=click.Path(path_type=Path),
-    help="The scenario the log was recorded with (references, controller, expectations).",
 )
-@click.option(
-    "--set", "overrides", multiple=True, metavar="KEY.PATH=VALUE", help="Override a scenario key."
-)
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(path_type=Path),
-    default=Path("runs"),
-    show_default=True,
-    help="The replay's own folder (report.json, trace.rrd) goes here.",
+@set_option("Override a scenario key.")
+@path_option(
+    "--out", "out_dir", "The replay's own folder (report.json, trace.rrd) goes here.", Path("runs")
 )
 def replay(log: Path, scenario_file: Path, overrides: tuple[str, ...], out_dir: Path) -> None:
     """Feed LOG (candump .log, .asc or .blf) through the decoder, controller and checks.

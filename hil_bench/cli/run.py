@@ -23,6 +23,7 @@ from hil_bench.cli.common import (
     load_all,
     out_dir_ok,
     out_file_ok,
+    path_option,
     scenario_options,
     scenario_overrides,
     viewer_url_ok,
@@ -108,14 +109,7 @@ Examples:
     show_default=True,
     help="Format of the raw CAN traffic log written next to the recording.",
 )
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(path_type=Path),
-    default=Path("runs"),
-    show_default=True,
-    help="One folder per scenario run goes here.",
-)
+@path_option("--out", "out_dir", "One folder per scenario run goes here.", Path("runs"))
 @click.option(
     "--duration",
     type=BoundedFloat(min=0, min_open=True, max=MAX_RUN_S),
@@ -129,13 +123,7 @@ Examples:
     default=None,
     help="Stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.",
 )
-@click.option(
-    "--junit",
-    "junit_file",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Also write a JUnit XML report.",
-)
+@path_option("--junit", "junit_file", "Also write a JUnit XML report.")
 @click.option(
     "--rt",
     type=click.Choice(["off", "try", "require"]),

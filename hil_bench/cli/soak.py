@@ -17,6 +17,7 @@ from hil_bench.cli.common import (
     in_file_ok,
     load_all,
     out_file_ok,
+    path_option,
     scenario_options,
     scenario_overrides,
 )
@@ -70,13 +71,7 @@ Examples:
     show_default=True,
     help="Allowed RSS growth after warm-up (median of last vs first quarter).",
 )
-@click.option(
-    "--json",
-    "json_file",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Write every sample and the verdict here.",
-)
+@path_option("--json", "json_file", "Write every sample and the verdict here.")
 @click.option(
     "--every",
     type=click.IntRange(0, MAX_SOAK_RUNS),

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import datetime as _dt
 import sys
 from pathlib import Path
 from typing import Any
 
 import click
 
+from hil_bench.cli.batch import batch_exits, batch_out_dir
 from hil_bench.cli.common import (
     EXIT_FAIL,
     EXIT_INPUT,
@@ -17,9 +16,8 @@ from hil_bench.cli.common import (
     BoundedFloat,
     execution_options,
     in_file_ok,
-    input_error,
-    not_written,
-    out_dir_ok,
+    path_option,
+    set_option,
 )
 from hil_bench.experiments.sweep import (
     DEFAULT_BAND_PCT,
@@ -28,15 +26,12 @@ from hil_bench.experiments.sweep import (
     MAP_FILE,
     RESULTS_FILE,
     SUMMARY_FILE,
-    ExecutorError,
     GridError,
     SweepResult,
     parse_grid,
     run_sweep,
 )
 from hil_bench.output.eta import Eta
-from hil_bench.output.paths import make_run_dir
-from hil_bench.scenario.schema import ScenarioError
 
 _SHORT = {KE_KEY: "K_e", KFI_KEY: "K_fi"}
 #: deg/(N·mm): the fitted τ is ~1e-3; at 1000 the bound 2/(K_e τ) is below any usable K_fi.
@@ -167,21 +162,12 @@ Examples:
     metavar="KEY=START:STOP:N[:lin|log10]",
     help="A swept key and its values.",
 )
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY.PATH=VALUE",
-    help="Override a scenario key for every run (validated like the file).",
-)
+@set_option("Override a scenario key for every run (validated like the file).")
 @execution_options
-@click.option(
+@path_option(
     "--out",
     "out_dir",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Folder for results.jsonl, sweep.json and the figure "
-    "(default: runs/<time>-sweep-<scenario>).",
+    "Folder for results.jsonl, sweep.json and the figure (default: runs/<time>-sweep-<scenario>).",
 )
 @click.option(
     "--resume",
@@ -228,15 +214,9 @@ def sweep(
         click.echo(str(exc), err=True)
         raise SystemExit(EXIT_INPUT) from None
     in_file_ok(scenario, "SCENARIO")
-    if out_dir is None:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        try:
-            out_dir = make_run_dir(Path("runs"), f"{stamp}-sweep-{scenario.stem}")
-        except OSError as exc:
-            raise input_error(f"cannot create a folder in runs/: {exc}") from None
-    else:
-        out_dir_ok(out_dir, "--out")
-    try:
+    out_dir = batch_out_dir(out_dir, "sweep", scenario)
+    # a Ctrl-C inside the runs ends the sweep with result.interrupted, not here
+    with batch_exits(out_dir, f"interrupted; finished runs are in {out_dir / RESULTS_FILE}"):
         result = run_sweep(
             scenario,
             axes,
@@ -249,18 +229,6 @@ def sweep(
             band_pct=band_pct,
             progress=_progress(quiet),
         )
-    except ScenarioError as exc:
-        with contextlib.suppress(OSError):
-            out_dir.rmdir()  # only if still empty: bad input leaves no folder behind
-        raise input_error(str(exc)) from None
-    except ExecutorError as exc:
-        click.echo(str(exc), err=True)
-        raise SystemExit(EXIT_INPUT) from None
-    except OSError as exc:  # an output could not be written (disk full)
-        raise not_written(exc.filename or out_dir, exc) from None
-    except KeyboardInterrupt:  # outside the runs (set-up, writing the summary)
-        click.echo(f"interrupted; finished runs are in {out_dir / RESULTS_FILE}", err=True)
-        raise SystemExit(EXIT_INTERRUPTED) from None
     click.echo(summary_text(result, out_dir))
     sys.stdout.flush()
     if result.interrupted:

@@ -6,19 +6,13 @@ from pathlib import Path
 
 import click
 
-from hil_bench.cli.common import EXIT_INPUT, input_error
+from hil_bench.cli.common import EXIT_INPUT, input_error, set_option
 from hil_bench.scenario.schema import ScenarioError, load_scenario, scenario_paths
 
 
 @click.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option(
-    "--set",
-    "overrides",
-    multiple=True,
-    metavar="KEY.PATH=VALUE",
-    help="Override a key, validated like the file.",
-)
+@set_option("Override a key, validated like the file.")
 def validate(files: tuple[Path, ...], overrides: tuple[str, ...]) -> None:
     """Validate scenario files (or folders of them); exit 2 if any is invalid.
 
