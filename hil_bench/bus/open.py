@@ -31,6 +31,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.virtual import VirtualBus
 
 from hil_bench.bus.codec import contract
+from hil_bench.bus.message import copy_message
 
 #: The IPv4 multicast group the bench uses for udp_multicast (site-local scope).
 UDP_MULTICAST_GROUP = "239.74.163.2"
@@ -49,25 +50,12 @@ class InProcessBus(VirtualBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
-        data = bytes(msg.data)
         all_sent = True
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue
-            copy = can.Message(
-                timestamp=timestamp,
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                channel=self.channel_id,
-                dlc=msg.dlc,
-                data=data,
-                is_fd=msg.is_fd,
-                is_rx=bus_queue is not self.queue,
-                bitrate_switch=msg.bitrate_switch,
-                error_state_indicator=msg.error_state_indicator,
-                check=False,
+            copy = copy_message(
+                msg, timestamp=timestamp, channel=self.channel_id, is_rx=bus_queue is not self.queue
             )
             try:
                 bus_queue.put(copy, block=True, timeout=timeout)

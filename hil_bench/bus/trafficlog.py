@@ -27,6 +27,7 @@ import can
 
 from hil_bench.bus.busload import frame_bits
 from hil_bench.bus.codec import contract
+from hil_bench.bus.message import copy_message
 
 SUFFIXES = (".log", ".asc", ".blf")
 DEFAULT_CHANNEL = "can0"
@@ -127,17 +128,8 @@ class TrafficLog:
                 return  # a write failed (disk full?): the rest would fail too
             try:
                 self._writer.on_message_received(
-                    can.Message(
-                        timestamp=self.epoch_s + t_s,
-                        arbitration_id=msg.arbitration_id,
-                        is_extended_id=msg.is_extended_id,
-                        is_remote_frame=msg.is_remote_frame,
-                        is_error_frame=msg.is_error_frame,
-                        is_fd=msg.is_fd,
-                        dlc=msg.dlc,
-                        data=msg.data,
-                        is_rx=is_rx,
-                        channel=self.channel,
+                    copy_message(
+                        msg, timestamp=self.epoch_s + t_s, channel=self.channel, is_rx=is_rx
                     )
                 )
             except OSError as exc:  # disk full, I/O error: stop writing, the report says so

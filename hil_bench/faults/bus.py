@@ -39,6 +39,7 @@ import can
 from can.typechecking import CanFilters
 
 from hil_bench.bus.codec import Check, Receiver, Sender
+from hil_bench.bus.message import copy_message
 from hil_bench.core.clock import Clock
 from hil_bench.scenario.faults import (
     BusCorrupt,
@@ -55,21 +56,6 @@ from hil_bench.scenario.faults import (
 
 #: Most flood frames generated in one call (after a stall, no unbounded burst).
 MAX_FLOOD_BURST = 10_000
-
-
-def _copy(msg: can.Message, data: bytes | bytearray | None = None) -> can.Message:
-    return can.Message(
-        timestamp=msg.timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id,
-        is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame,
-        is_fd=msg.is_fd,
-        data=bytes(msg.data if data is None else data),
-        dlc=len(msg.data if data is None else data),
-        channel=msg.channel,
-        check=False,
-    )
 
 
 @dataclass
@@ -163,7 +149,7 @@ class _Path:
         if isinstance(spec, BusDuplicate):
             if self._take(item):
                 self._touch(item, rel_ns)
-                return [f, _copy(f)]
+                return [f, copy_message(f)]
             return [f]
         if isinstance(spec, BusReorder):
             self._touch(item, rel_ns)
@@ -178,14 +164,14 @@ class _Path:
             self._touch(item, rel_ns)
             data = bytearray(f.data)
             data[spec.byte % len(data)] ^= spec.xor
-            return [_copy(f, data)]
+            return [copy_message(f, data=data)]
         if isinstance(spec, BusWrongDlc):
             if not self._take(item):
                 return [f]
             self._touch(item, rel_ns)
             n = len(f.data)
             dlc = spec.dlc if spec.dlc != n else (n - 1 if n > 0 else 1)
-            return [_copy(f, bytes(f.data[:dlc]) + bytes(max(0, dlc - n)))]
+            return [copy_message(f, data=bytes(f.data[:dlc]) + bytes(max(0, dlc - n)))]
         if isinstance(spec, BusStaleCounter):
             return [self._stale(item, f, rel_ns)]
         return [f]  # pragma: no cover - every bus kind is handled above
