@@ -242,6 +242,22 @@ def _legend(ax: Axes, verdicts: set[str]) -> None:
     ax.legend(handles=handles + lines, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
 
 
+def _verdict_cells(
+    ax: Axes, x_edges: Any, y_edges: Any, grid: np.ndarray, cmap: ListedColormap
+) -> None:
+    """One cell per run, coloured by its verdict's index in ``VERDICT_STYLE`` (NaN: not run)."""
+    ax.pcolormesh(
+        x_edges,
+        y_edges,
+        np.ma.masked_invalid(grid),
+        cmap=cmap,
+        vmin=-0.5,
+        vmax=len(VERDICT_STYLE) - 0.5,
+        edgecolors="white",
+        linewidth=0.5,
+    )
+
+
 def sweep_figure(result: SweepResult, path: Path) -> Path | None:
     """A verdict heat map (2 axes, with the paper's bound for K_e × K_fi) or strip (1 axis)."""
     from hil_bench.scenario.schema import KFI_KEY
@@ -263,16 +279,7 @@ def sweep_figure(result: SweepResult, path: Path) -> Path | None:
             r = by_index.get(i)
             if r is not None:
                 grid[0, i] = names.index(r["verdict"])
-        ax.pcolormesh(
-            xe,
-            [0, 1],
-            np.ma.masked_invalid(grid),
-            cmap=cmap,
-            vmin=-0.5,
-            vmax=len(names) - 0.5,
-            edgecolors="white",
-            linewidth=0.5,
-        )
+        _verdict_cells(ax, xe, [0, 1], grid, cmap)
         if log:
             ax.set_xscale("log")
         if cats is not None:
@@ -305,16 +312,7 @@ def sweep_figure(result: SweepResult, path: Path) -> Path | None:
                 ix, iy = (i0, i1) if not transpose else (i1, i0)
                 grid[iy, ix] = names.index(r["verdict"])
                 labels[(ix, iy)] = VERDICT_STYLE[r["verdict"]][1]
-        ax.pcolormesh(
-            xe,
-            ye,
-            np.ma.masked_invalid(grid),
-            cmap=cmap,
-            vmin=-0.5,
-            vmax=len(names) - 0.5,
-            edgecolors="white",
-            linewidth=0.5,
-        )
+        _verdict_cells(ax, xe, ye, grid, cmap)
         if xlog:
             ax.set_xscale("log")
         if ylog:
