@@ -91,8 +91,10 @@ def entry() -> None:
         code: object = 0
     except SystemExit as exc:
         code = exc.code
-    if LazyGroup.invoked not in FAST_EXIT or "multiprocessing" in sys.modules:
-        # a real-time run's writer process: let multiprocessing's finalizers run
+    if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
+        # a spawned writer process (real time): its queues' semaphores are the resource
+        # tracker's until multiprocessing's finalizers unregister them. A forked writer's
+        # are unlinked at once, and ``ProcessTrace.close`` has joined it and its queues.
         raise SystemExit(code)
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)

@@ -30,13 +30,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
-import rerun as rr
-import rerun.blueprint as rrb
 
 from hil_bench.control.hybrid import Mode
 
 if TYPE_CHECKING:
+    import rerun.blueprint as rrb
+
     from hil_bench.control import ControlEvent, ControlOutput, Measurement
+
+# rerun is imported where a recording is written, not here: it is most of a command's
+# start-up (≈0.6 s of CPU), and a lock-step run writes its recording from a forked
+# writer process (``ProcessTrace``), so the loop's process never needs it.
 
 #: Columns of the per-cycle trace, in row order.
 COLUMNS: tuple[str, ...] = (
@@ -358,6 +362,7 @@ def blueprint(roots: list[str]) -> rrb.Blueprint:
     Several roots (``compare``) are overlaid on the same axes, one view per signal,
     rather than one small view per run.
     """
+    import rerun.blueprint as rrb
 
     def view(entity: str) -> rrb.TimeSeriesView:
         paths = [f"/{r}/{entity}" if r else f"/{entity}" for r in roots]
@@ -401,6 +406,8 @@ class RerunTrace:
 
         Default: 1000 (one second at 1 kHz) when a viewer watches live, else 16384.
         """
+        import rerun as rr
+
         self.path = path
         self.root = root.strip("/")
         self.roots = [r.strip("/") for r in roots] if roots else [self.root]
@@ -465,6 +472,8 @@ class RerunTrace:
                     return
 
     def _send_static(self, root: str | None) -> None:
+        import rerun as rr
+
         key = root if root is not None else self.root
         if key in self._static_logged:
             return
@@ -502,6 +511,8 @@ class RerunTrace:
 
     def _send_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
         """Rows ``block`` (cycles ``start``...) as one column batch per entity."""
+        import rerun as rr
+
         self._send_static(root)
         n = len(block)
         end = start + n
@@ -524,6 +535,8 @@ class RerunTrace:
         self, block: npt.NDArray[np.float64], start: int, root: str | None
     ) -> None:
         """The control mode by name, once at the start and at every change."""
+        import rerun as rr
+
         modes = block[:, [COL["mode1"], COL["mode2"]]]
         last = self._last_modes.get(root)
         prev = np.vstack([modes[:1] if last is None else np.array([last]), modes[:-1]])
@@ -546,6 +559,8 @@ class RerunTrace:
             self._last_modes[root] = (float(modes[-1, 0]), float(modes[-1, 1]))
 
     def _send_event(self, ev: Event, root: str | None) -> None:
+        import rerun as rr
+
         self.rec.set_time("sim_time", duration=np.timedelta64(round(ev.t_s * 1e9), "ns"))
         self.rec.set_time("cycle", sequence=ev.cycle)
         self.rec.log(
@@ -600,6 +615,12 @@ def rrd_problem(path: Path) -> str | None:
 _GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 
 
+def forkable() -> bool:
+    """Whether a writer process can be forked: POSIX, and no other thread in this one
+    (a fork copies only the calling thread; a lock another thread holds would stay held)."""
+    return hasattr(os, "fork") and threading.active_count() == 1
+
+
 def _writer_process(
     items: Any, result: Any, path: Path | None, kwargs: dict[str, Any]
 ) -> None:  # pragma: no cover - runs in the writer process
@@ -650,6 +671,10 @@ class ProcessTrace:
     per entity), which a writer *thread* passes on to the 1 kHz loop as
     lateness: measured p99 49 µs without the recording against 501 µs with it.
     Here the loop only copies finished rows into a ``multiprocessing`` queue.
+
+    ``fork`` (lock-step, where ``forkable``): the writer is forked, so it starts at
+    once and imports rerun itself while the run goes on; on a 2-core machine the
+    recording's start-up then costs the command no time. Otherwise it is spawned.
     """
 
     def __init__(
@@ -660,14 +685,15 @@ class ProcessTrace:
         spawn: bool = False,
         connect: str | None = None,
         flush_rows: int = 100,
-        chunk_rows: int = 1000,
+        chunk_rows: int | None = 1000,
+        fork: bool = False,
     ) -> None:
         """``chunk_rows`` is smaller than ``RerunTrace``'s file default: rows still in the
-        writer are lost if the runner is killed, so a real-time run keeps that to ≈1 s."""
+        writer are lost if the runner is killed, so a real-time run keeps that to ≈1 s.
+        None: ``RerunTrace``'s default (a lock-step run's file the same as from a thread)."""
         import multiprocessing
-        from multiprocessing import resource_tracker
 
-        ctx = multiprocessing.get_context("spawn")
+        ctx = multiprocessing.get_context("fork" if fork else "spawn")
         self.root = root.strip("/")
         self.flush_rows = flush_rows
         self.error: BaseException | None = None
@@ -678,7 +704,10 @@ class ProcessTrace:
         # Blocked, not ignored, here: a signal meanwhile stays pending for the runner.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _GROUP_SIGNALS)
         try:
-            resource_tracker.ensure_running()
+            if not fork:  # a forked writer's queues are unlinked at once: no tracker needed
+                from multiprocessing import resource_tracker
+
+                resource_tracker.ensure_running()
             self._start(ctx, path, root, spawn, connect, chunk_rows)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
@@ -690,7 +719,7 @@ class ProcessTrace:
         root: str,
         spawn: bool,
         connect: str | None,
-        chunk_rows: int,
+        chunk_rows: int | None,
     ) -> None:
         self._items = ctx.Queue()
         self._result = ctx.Queue()
@@ -734,5 +763,8 @@ class ProcessTrace:
             message = "the recording's writer process did not finish"
             self._proc.terminate()
         self._proc.join(5.0)
+        for q in (self._items, self._result):  # their feeder threads end with them
+            q.close()
+            q.join_thread()
         if message:
             self.error = RuntimeError(message)

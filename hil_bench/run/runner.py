@@ -55,6 +55,7 @@ from hil_bench.output.trace import (
     Recorder,
     RerunTrace,
     TraceBuffer,
+    forkable,
     rrd_problem,
 )
 from hil_bench.run.assess import Counters, RunRecord, assess
@@ -416,13 +417,16 @@ class Runner:
             and (run_dir is not None or opt.spawn or opt.connect)
         ):
             # Real time: the writer gets its own process, so it cannot hold the loop's GIL.
-            writer = RerunTrace if self.lockstep else ProcessTrace
-            self.trace = writer(
-                run_dir / "trace.rrd" if run_dir else None,
-                root=opt.root,
-                spawn=opt.spawn,
-                connect=opt.connect,
-            )
+            # Lock-step: a forked writer imports rerun and writes beside the run (start-up);
+            # where it cannot be forked, a thread (a spawned process would start slower).
+            path = run_dir / "trace.rrd" if run_dir else None
+            if self.lockstep and not forkable():
+                self.trace = RerunTrace(path, root=opt.root, spawn=opt.spawn, connect=opt.connect)
+            else:
+                self.trace = ProcessTrace(
+                    path, root=opt.root, spawn=opt.spawn, connect=opt.connect,
+                    chunk_rows=None if self.lockstep else 1000, fork=self.lockstep,
+                )  # fmt: skip
             own = True
         self.rec.trace = self.trace
         if run_dir is not None and opt.canlog:
