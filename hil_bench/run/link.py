@@ -21,21 +21,9 @@ from collections.abc import Callable
 
 import can
 
+from hil_bench.bus import frames
 from hil_bench.bus.canerror import decode_error_frame, explain
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    Fault,
-    JointTorques,
-    Receiver,
-    Sender,
-    fault_names,
-)
+from hil_bench.bus.codec import Receiver, Sender
 from hil_bench.bus.trafficlog import TrafficLog
 from hil_bench.control import Measurement
 from hil_bench.core import transmission
@@ -72,8 +60,8 @@ class Link:
         self.sender = Sender("HOST")
         self.receiver = Receiver("HOST", max_counter_gap=3)
         # what the DSP said
-        self.dsp_state: DspState | None = None
-        self.dsp_faults = Fault.NONE
+        self.dsp_state: frames.DspState | None = None
+        self.dsp_faults = frames.Fault.NONE
         self.faults_seen: dict[str, float] = {}
         self.fault_rx_ns: int | None = None
         self.status_count = 0
@@ -83,8 +71,8 @@ class Link:
         self.meas: Measurement | None = None
         self.meas_rx_ns = 0
         self.meas_seq = 0  # sequence number of the command the latest answer answers
-        self._enc: Encoders | None = None
-        self._trq: JointTorques | None = None
+        self._enc: frames.Encoders | None = None
+        self._trq: frames.JointTorques | None = None
         # the latest command
         self.cmd_seq = 0  # commands sent in this run
         self.cmd_counter = -1  # its alive counter, as the DSP will echo it
@@ -103,16 +91,16 @@ class Link:
         if self.canlog is not None:
             self.canlog.add(msg, is_rx=False, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
 
-    def command(self, cmd: ActuatorCommand) -> int:
+    def command(self, cmd: frames.ActuatorCommand) -> int:
         """Send one actuator command; returns its sequence number (see ``fresh``)."""
         self._send(self.sender.encode(cmd))
         self.last_cmd_ns = self.clock.now_ns()
         self.cmd_seq += 1
-        self.cmd_counter = self.sender.last_counter(ActuatorCommand)
+        self.cmd_counter = self.sender.last_counter(frames.ActuatorCommand)
         return self.cmd_seq
 
-    def request(self, request: DspRequest) -> None:
-        self._send(self.sender.encode(DspControl(request)))
+    def request(self, request: frames.DspRequest) -> None:
+        self._send(self.sender.encode(frames.DspControl(request)))
 
     # -- read -----------------------------------------------------------------------------
     @property
@@ -153,22 +141,22 @@ class Link:
             self._on_error_frame(msg)
             return
         rx = self.receiver.receive(msg)
-        if rx.check is Check.NOT_FOR_US:
+        if rx.check is frames.Check.NOT_FOR_US:
             return
         rec = self.rec
         self.frames_received += 1
-        if rx.check is not Check.OK or rx.lost:
+        if rx.check is not frames.Check.OK or rx.lost:
             self.inj.frame(rx, rec.cycle, rec.t_s)
         if self.canlog is not None:
             self.canlog.add(msg, is_rx=True, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
         frame = rx.frame
         if frame is None:
             return
-        if isinstance(frame, Encoders):
+        if isinstance(frame, frames.Encoders):
             self._enc = frame
-        elif isinstance(frame, JointTorques):
+        elif isinstance(frame, frames.JointTorques):
             self._trq = frame
-        elif isinstance(frame, DspStatus):
+        elif isinstance(frame, frames.DspStatus):
             self._on_status(frame)
             return
         enc, trq = self._enc, self._trq
@@ -201,15 +189,15 @@ class Link:
                 "send; the DSP's command watchdog takes the motors off"
             )
 
-    def _on_status(self, st: DspStatus) -> None:
+    def _on_status(self, st: frames.DspStatus) -> None:
         self.status_count += 1
         rec = self.rec
         if st.state is not self.dsp_state:
             old = self.dsp_state.name if self.dsp_state is not None else None
-            rec.dsp_state_event(old, st.state.name, error=st.state is DspState.FAULT)
+            rec.dsp_state_event(old, st.state.name, error=st.state is frames.DspState.FAULT)
         self.dsp_state = st.state
         self.dsp_faults = st.faults
-        names = fault_names(st.faults)
+        names = frames.fault_names(st.faults)
         if st.faults:
             self.inj.dsp_faults(names, rec.cycle, rec.t_s)
         self.dsp_rejected = st.rejected_frames
@@ -219,7 +207,7 @@ class Link:
             if name not in self.faults_seen:
                 self.faults_seen[name] = rec.t_s
                 rec.event(EventKind.FAULT, f"DSP fault: {name}", "ERROR")
-        if st.state is DspState.FAULT and self.fault_rx_ns is None:
+        if st.state is frames.DspState.FAULT and self.fault_rx_ns is None:
             self.fault_rx_ns = self.clock.now_ns()
 
 
