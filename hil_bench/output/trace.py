@@ -1,7 +1,8 @@
 """Per-cycle traces: a preallocated buffer and its Rerun recording.
 
 The 1 kHz loop writes one row of floats per cycle into a preallocated numpy
-array and nothing else. A writer thread turns finished row ranges into Rerun
+array and nothing else. A writer (``RerunTrace``: a thread; ``ProcessTrace``: a
+process of its own, forked in lock-step) turns finished row ranges into Rerun
 column batches (``send_columns``, about 3.5 µs per cycle instead of ≈45 µs per
 ``log`` call) and logs events as text. ``set_time`` is
 thread-local, but ``send_columns`` carries its own time columns, so the writer
