@@ -93,7 +93,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from firmware_emulator.params import PlantParams
+from firmware_emulator.params import ActuatorParams, PlantParams
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
 Pair = tuple[float, float]
@@ -192,6 +192,34 @@ def _stable_substep_s(m11: float, m12: float, m22: float, params: PlantParams) -
     return h
 
 
+def _drive(a: ActuatorParams, command_nmm: float, enabled: bool, h_s: float) -> Pair:
+    """Current-loop input (gain × clamped command, 0 with the motor off) and its lag factor
+    over one sub-step ``h_s``: both models drive the rotors the same way."""
+    if enabled:
+        sat = a.saturation_nmm
+        c = sat if command_nmm > sat else (-sat if command_nmm < -sat else command_nmm)
+        u = a.torque_gain * c
+    else:
+        u = 0.0
+    tau = a.current_lag_s
+    return u, (1.0 - math.exp(-h_s / tau) if tau > 0.0 else 1.0)
+
+
+def _friction(a: ActuatorParams) -> tuple[float, float, float, float, float, float]:
+    """``(Fs, Fc, Fs - Fc, viscous, 1 / Stribeck velocity, load coefficient)`` of one actuator,
+    read once per call for the hot loop."""
+    fs = a.static_friction_nmm
+    fc = a.coulomb_friction_nmm
+    return (
+        fs,
+        fc,
+        fs - fc,
+        a.viscous_nmm_per_deg_s,
+        1.0 / a.stribeck_velocity_deg_s,
+        a.load_friction_coeff,
+    )
+
+
 def initial_state(params: PlantParams, joint_deg: Pair, t_s: float = 0.0) -> PlantState:
     """The plant at rest at ``joint_deg`` with motors off; sensors read the static load there."""
     rest = PlantState(
@@ -248,30 +276,10 @@ def _advance(
     else:
         n = 0
         h = 0.0
-    if enabled:
-        sat1 = a1.saturation_nmm
-        sat2 = a2.saturation_nmm
-        c1, c2 = command_nmm
-        c1 = sat1 if c1 > sat1 else (-sat1 if c1 < -sat1 else c1)
-        c2 = sat2 if c2 > sat2 else (-sat2 if c2 < -sat2 else c2)
-        u1 = a1.torque_gain * c1
-        u2 = a2.torque_gain * c2
-    else:
-        u1 = u2 = 0.0
-    tau1 = a1.current_lag_s
-    tau2 = a2.current_lag_s
-    k_lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
-    k_lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
-    fs1 = a1.static_friction_nmm
-    fc1 = a1.coulomb_friction_nmm
-    ds1 = fs1 - fc1
-    cv1 = a1.viscous_nmm_per_deg_s
-    ivs1 = 1.0 / a1.stribeck_velocity_deg_s
-    fs2 = a2.static_friction_nmm
-    fc2 = a2.coulomb_friction_nmm
-    ds2 = fs2 - fc2
-    cv2 = a2.viscous_nmm_per_deg_s
-    ivs2 = 1.0 / a2.stribeck_velocity_deg_s
+    u1, k_lag1 = _drive(a1, command_nmm[0], enabled, h)
+    u2, k_lag2 = _drive(a2, command_nmm[1], enabled, h)
+    fs1, fc1, ds1, cv1, ivs1, mul1 = _friction(a1)
+    fs2, fc2, ds2, cv2, ivs2, mul2 = _friction(a2)
 
     det = m11 * m22 - m12 * m12
     p11 = m22 / det
@@ -292,27 +300,9 @@ def _advance(
     jnt = params.joint
     jl1 = jnt.abduction_link_inertia_nmm_s2_per_deg
     jl2 = jnt.flexion_link_inertia_nmm_s2_per_deg
-
-    grav = params.gravity
-    g_amp = grav.amplitude_nmm
-    g_phase = grav.orientation_deg * _DEG
-    (lo1, hi1), (lo2, hi2) = JOINT_RANGE_DEG
-    stops = params.stops
-    ks = stops.stiffness_nmm_per_deg
-    dst = stops.damping_nmm_s_per_deg
-    plate = params.plate
-    plate_on = plate.enabled
-    qp = plate.flexion_deg
-    ke = plate.stiffness_nmm_per_deg
-    de = plate.damping_nmm_s_per_deg
-    mu = plate.tangential_friction_coeff
-    kt = plate.tangential_stiffness_nmm_per_deg
-    dtan = plate.tangential_damping_nmm_s_per_deg
-    cn = plate.normal_to_abduction_coeff
-    mul1 = a1.load_friction_coeff
-    mul2 = a2.load_friction_coeff
+    env = _env_of(params)
+    environment = _environment
     exp = math.exp
-    cos = math.cos
 
     # --- state into locals -------------------------------------------------------
     q1, q2 = state.joint_deg
@@ -387,49 +377,9 @@ def _advance(
             q2 += h * v2
 
         # Environment torques on the link at the new state (used by the next sub-step).
-        x1 = 0.0
-        x2 = -g_amp * cos(q2 * _DEG + g_phase) if g_amp else 0.0
-        if q1 < lo1:
-            s = ks * (lo1 - q1) - dst * v1
-            if s > 0.0:
-                x1 += s
-        elif q1 > hi1:
-            s = ks * (q1 - hi1) + dst * v1
-            if s > 0.0:
-                x1 -= s
-        if q2 < lo2:
-            s = ks * (lo2 - q2) - dst * v2
-            if s > 0.0:
-                x2 += s
-        elif q2 > hi2:
-            s = ks * (q2 - hi2) + dst * v2
-            if s > 0.0:
-                x2 -= s
-        if plate_on and q2 > qp:
-            fn = ke * (q2 - qp) + de * v2
-            if fn < 0.0:
-                fn = 0.0
-            if not in_contact:
-                in_contact = True
-                anchor = q1
-            ft = kt * (q1 - anchor)
-            lim = mu * fn
-            if ft > lim:
-                ft = lim
-                anchor = q1 - lim / kt
-            elif ft < -lim:
-                ft = -lim
-                anchor = q1 + lim / kt
-            elif dtan:
-                ft += dtan * v1
-                ft = lim if ft > lim else (-lim if ft < -lim else ft)
-            x2 -= fn
-            x1 -= ft
-            if cn:
-                x1 -= cn * fn
-        else:
-            fn = ft = 0.0
-            in_contact = False
+        x1, x2, _k1, _k2, _e1, _e2, fn, ft, anchor, in_contact = environment(
+            q1, q2, v1, v2, anchor, in_contact, env
+        )
 
     # Link-side sensors: what the transmission must push on the link.
     if n:
@@ -629,32 +579,10 @@ def _advance_compliant(
     if dt_s > n * h_max:
         n = math.ceil(dt_s / h_max)
     h = dt_s / n
-    if enabled:
-        sat1 = a1.saturation_nmm
-        sat2 = a2.saturation_nmm
-        c1, c2 = command_nmm
-        c1 = sat1 if c1 > sat1 else (-sat1 if c1 < -sat1 else c1)
-        c2 = sat2 if c2 > sat2 else (-sat2 if c2 < -sat2 else c2)
-        u1 = a1.torque_gain * c1
-        u2 = a2.torque_gain * c2
-    else:
-        u1 = u2 = 0.0
-    tau1 = a1.current_lag_s
-    tau2 = a2.current_lag_s
-    k_lag1 = 1.0 - math.exp(-h / tau1) if tau1 > 0.0 else 1.0
-    k_lag2 = 1.0 - math.exp(-h / tau2) if tau2 > 0.0 else 1.0
-    fs1 = a1.static_friction_nmm
-    fc1 = a1.coulomb_friction_nmm
-    ds1 = fs1 - fc1
-    cv1 = a1.viscous_nmm_per_deg_s
-    ivs1 = 1.0 / a1.stribeck_velocity_deg_s
-    mul1 = a1.load_friction_coeff
-    fs2 = a2.static_friction_nmm
-    fc2 = a2.coulomb_friction_nmm
-    ds2 = fs2 - fc2
-    cv2 = a2.viscous_nmm_per_deg_s
-    ivs2 = 1.0 / a2.stribeck_velocity_deg_s
-    mul2 = a2.load_friction_coeff
+    u1, k_lag1 = _drive(a1, command_nmm[0], enabled, h)
+    u2, k_lag2 = _drive(a2, command_nmm[1], enabled, h)
+    fs1, fc1, ds1, cv1, ivs1, mul1 = _friction(a1)
+    fs2, fc2, ds2, cv2, ivs2, mul2 = _friction(a2)
     hj1 = h / a1.rotor_inertia_nmm_s2_per_deg
     hj2 = h / a2.rotor_inertia_nmm_s2_per_deg
     ihj1 = 1.0 / hj1
