@@ -275,12 +275,15 @@ class PlateParams(Declared):
         "at the joint, 30-100 N·mm/deg (estimate); the first plant had 300.",
     )
     tangential_damping_nmm_s_per_deg: float = param(
-        3.0,
+        1.0,
         unit="N·mm·s/deg",
         ge=0.0,
         le=100.0,
         doc="Damping of the fingertip pad's tangential stick spring (rubber pad, 1-5 "
-        "N·mm·s/deg, estimate); acts only while stuck. 0 = off.",
+        "N·mm·s/deg, estimate); acts only while stuck. 0 = off. The light end: it sets how "
+        "much Controller 1's zero-torque abduction loop hunts on the pad, and that motion "
+        "reaches the flexion torque through the per-actuator friction of the differential "
+        "(the paper's coupling); at 3 the two controllers' joint 2 errors differed by 9 %.",
     )
     normal_to_abduction_coeff: float = param(
         0.02,
