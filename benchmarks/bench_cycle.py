@@ -163,8 +163,8 @@ def main() -> None:
     factors = []
     for _ in range(3):
         r = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
-        factors.append(r.report.timing["realtime_factor"])
-        loop = r.report.timing["loop_us"]
+        factors.append(r.report.timing.realtime_factor)
+        loop = r.report.timing.loop_us
 
     print(
         f"machine: {platform.machine()}, {platform.python_implementation()} "
@@ -175,7 +175,7 @@ def main() -> None:
     print(
         f"\nlock-step loop, glass_plate_contact (3 s, emulator included, no recording): "
         f"{', '.join(f'{f:.1f}x' for f in factors)} real time; "
-        f"host loop per cycle median {loop['p50']:.0f} µs, p99 {loop['p99']:.0f} µs"
+        f"host loop per cycle median {loop.p50:.0f} µs, p99 {loop.p99:.0f} µs"
     )
 
 

@@ -22,7 +22,10 @@ import argparse
 import re
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hil_bench.output.sections import InjectedFault
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN = (
@@ -36,11 +39,11 @@ def _fmt(v: float | None, digits: int) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
 
-def _describe(entry: dict[str, Any]) -> str:
-    params = {k: v for k, v in entry["params"].items() if v is not None}
+def _describe(entry: InjectedFault) -> str:
+    params = {k: v for k, v in entry.params.items() if v is not None}
     bits = []
     direction = params.pop("direction", None)
-    if direction is not None and entry["target"] == "bus":
+    if direction is not None and entry.target == "bus":
         bits.append(direction.replace("_", " "))
     for k, v in params.items():
         if isinstance(v, list):
@@ -48,14 +51,14 @@ def _describe(entry: dict[str, Any]) -> str:
         elif k == "arbitration_id":
             v = f"0x{v:03X}"
         bits.append(f"{k}={v}")
-    when = f"at {entry['at_s']:g} s"
-    if entry["instant"]:
+    when = f"at {entry.at_s:g} s"
+    if entry.instant:
         pass
-    elif entry["until_s"] is not None:
-        when += f" for {1000 * (entry['until_s'] - entry['at_s']):.0f} ms"
+    elif entry.until_s is not None:
+        when += f" for {1000 * (entry.until_s - entry.at_s):.0f} ms"
     else:
         when += ", to the end"
-    return f"`{entry['kind']}` {' '.join(bits)} ({when})".replace("  ", " ")
+    return f"`{entry.kind}` {' '.join(bits)} ({when})".replace("  ", " ")
 
 
 def matrix() -> tuple[list[str], bool]:
@@ -82,17 +85,17 @@ def matrix() -> tuple[list[str], bool]:
         )
         all_passed &= rep.passed
         for entry in rep.injected_faults:
-            if entry["detected"]:
-                det = f"{entry['detected_after_cycles']} cycles (`{entry['detected_by']}`)"
+            if entry.detected:
+                det = f"{entry.detected_after_cycles} cycles (`{entry.detected_by}`)"
             else:
                 det = "not detected"
-            a, b = (round(t / (sc.period_us * 1e-6)) for t in entry["error_window_s"])
+            a, b = (round(t / (sc.period_us * 1e-6)) for t in entry.error_window_s)
             cp, ct = worst_errors(clean.trace, a, b)
-            pos = f"{_fmt(entry['worst_position_error_deg'], 3)} ({_fmt(cp, 3)})"
-            trq = f"{_fmt(entry['worst_torque_error_nmm'], 1)} ({_fmt(ct, 1)})"
+            pos = f"{_fmt(entry.worst_position_error_deg, 3)} ({_fmt(cp, 3)})"
+            trq = f"{_fmt(entry.worst_torque_error_nmm, 1)} ({_fmt(ct, 1)})"
             verdict = "PASS" if rep.passed else "FAIL"
             lines.append(
-                f"| `{sc.name}` | {_describe(entry)} | {det} | {entry['reaction']} | "
+                f"| `{sc.name}` | {_describe(entry)} | {det} | {entry.reaction} | "
                 f"{pos} | {trq} | {verdict} |"
             )
     return lines, all_passed
@@ -115,11 +118,13 @@ def realtime_flood(duration_s: float) -> list[str]:
             sc, RunOptions(recording=False, handle_sigint=False, duration_s=duration_s)
         ).report
         t = rep.timing
-        lat = t["lateness_us"] or {}
+        lat = t.lateness.lateness_us if t.lateness is not None else None
+        missed = t.lateness.missed_deadlines if t.lateness is not None else None
+        p50, p99, p_max = (lat.p50, lat.p99, lat.max) if lat is not None else (None, None, None)
         ended = rep.stop_reason or rep.abort_reason or "?"
         rows.append(
-            f"| {label} | {t['cycles']} | {_fmt(lat.get('p50'), 0)} | {_fmt(lat.get('p99'), 0)} | "
-            f"{_fmt(lat.get('max'), 0)} | {t['missed_deadlines']} | {rep.frames.missing} | "
+            f"| {label} | {t.cycles} | {_fmt(p50, 0)} | {_fmt(p99, 0)} | "
+            f"{_fmt(p_max, 0)} | {missed} | {rep.frames.missing} | "
             f"{rep.frames.rejected} | {ended.split(' on virtual')[0]} |"
         )
     return [

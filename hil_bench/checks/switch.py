@@ -9,12 +9,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
 
 import numpy as np
 
 from hil_bench.checks import CheckResult, at_most
 from hil_bench.control import ControlEvent
+from hil_bench.output.sections import ContactLoss, SwitchEvent, SwitchSummary
 from hil_bench.output.trace import TraceBuffer
 from hil_bench.scenario.schema import SwitchExpect
 
@@ -26,46 +27,42 @@ def switch_metrics(
     target_nmm: float,
     band_pct: float,
     torque_dof: str,
-) -> dict[str, Any]:
+) -> SwitchSummary:
     switches = [(k, e) for k, e in events if e.kind == "switch" and e.to_mode == "torque"]
     losses = [(k, e) for k, e in events if e.kind == "contact_loss"]
-    out: dict[str, Any] = {
-        "count": len(switches),
-        "events": [
-            {
-                "t_s": round(e.t_s, 6),
-                "dof": e.dof,
-                "from": e.from_mode,
-                "to": e.to_mode,
-                "torque_nmm": round(e.torque_nmm, 3),
-            }
+    summary = SwitchSummary(
+        count=len(switches),
+        events=[
+            SwitchEvent(round(e.t_s, 6), e.dof, e.from_mode, e.to_mode, round(e.torque_nmm, 3))
             for _, e in events
             if e.kind == "switch"
         ],
-        "max_jump_nmm": None,
-        "overshoot_pct": None,
-        "settling_time_s": None,
-        "contact_lost": bool(losses),
-        "contact_loss_events": [
-            {"t_s": round(e.t_s, 6), "dof": e.dof, "torque_nmm": round(e.torque_nmm, 3)}
-            for _, e in losses
+        max_jump_nmm=None,
+        overshoot_pct=None,
+        settling_time_s=None,
+        contact_lost=bool(losses),
+        contact_loss_events=[
+            ContactLoss(round(e.t_s, 6), e.dof, round(e.torque_nmm, 3)) for _, e in losses
         ],
-    }
+    )
+    jump_nmm: float | None = None  # each measure None unless there was something to measure
+    overshoot_pct: float | None = None
+    settling_time_s: float | None = None
     first = next(
         ((k, e) for k, e in switches if e.dof == torque_dof), switches[0] if switches else None
     )
     if first is None:
-        return out
+        return summary
     k0, _ = first
     col = "ujoint2_nmm" if torque_dof == "flexion" else "ujoint1_nmm"
     u = buf.column(col)
     lo, hi = max(k0 - 1, 0), min(k0 + 2, buf.rows)
     if hi - lo >= 2:
-        out["max_jump_nmm"] = float(np.nanmax(np.abs(np.diff(u[lo:hi]))))
+        jump_nmm = float(np.nanmax(np.abs(np.diff(u[lo:hi]))))
     end = next((k for k, e in losses if k > k0), buf.rows)
     text = buf.column("text2_nmm" if torque_dof == "flexion" else "text1_nmm")[k0:end]
     if text.size and target_nmm != 0:
-        out["overshoot_pct"] = max(
+        overshoot_pct = max(
             0.0,
             float(
                 (np.nanmax(text * np.sign(target_nmm)) - abs(target_nmm)) / abs(target_nmm) * 100.0
@@ -75,39 +72,42 @@ def switch_metrics(
         outside = np.nonzero(~(np.abs(text - target_nmm) <= band))[0]
         t = buf.column("t_s")
         if outside.size == 0:
-            out["settling_time_s"] = 0.0
+            settling_time_s = 0.0
         elif outside[-1] + 1 < text.size:
-            out["settling_time_s"] = float(t[k0 + outside[-1] + 1] - t[k0])
-    return out
+            settling_time_s = float(t[k0 + outside[-1] + 1] - t[k0])
+    return dataclasses.replace(
+        summary,
+        max_jump_nmm=jump_nmm,
+        overshoot_pct=overshoot_pct,
+        settling_time_s=settling_time_s,
+    )
 
 
 def switch_checks(
-    m: dict[str, Any], expect: SwitchExpect | None, *, judged: bool = True
+    m: SwitchSummary, expect: SwitchExpect | None, *, judged: bool = True
 ) -> list[CheckResult]:
     out: list[CheckResult] = []
     lost_expected = expect.contact_lost if expect is not None else False
     out.append(
         CheckResult(
             "switch.contact_lost",
-            m["contact_lost"],
+            m.contact_lost,
             lost_expected,
-            m["contact_lost"] == lost_expected,
+            m.contact_lost == lost_expected,
         )
     )
     if expect is None:
         return out
     if expect.count is not None:
-        out.append(
-            CheckResult("switch.count", m["count"], expect.count, m["count"] == expect.count)
-        )
+        out.append(CheckResult("switch.count", m.count, expect.count, m.count == expect.count))
     if expect.time_s is not None:
-        t = m["events"][0]["t_s"] if m["events"] else None
+        t = m.events[0].t_s if m.events else None
         a, b = expect.time_s
         out.append(CheckResult("switch.time_s", t, [a, b], t is not None and a <= t <= b))
     for c in (
-        at_most("switch.max_jump_nmm", m["max_jump_nmm"], expect.max_jump_nmm),
-        at_most("switch.overshoot_pct", m["overshoot_pct"], expect.max_overshoot_pct),
-        at_most("switch.settling_time_s", m["settling_time_s"], expect.settle_time_s),
+        at_most("switch.max_jump_nmm", m.max_jump_nmm, expect.max_jump_nmm),
+        at_most("switch.overshoot_pct", m.overshoot_pct, expect.max_overshoot_pct),
+        at_most("switch.settling_time_s", m.settling_time_s, expect.settle_time_s),
     ):
         if c is not None:
             out.append(c)

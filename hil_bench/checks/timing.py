@@ -11,53 +11,59 @@ loaded machine fails the bench only for jitter of its own.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import numpy.typing as npt
 
 from hil_bench.checks import CheckResult, at_most
+from hil_bench.output.sections import Lateness, Stats, TimingSummary
 from hil_bench.scenario.schema import TimingExpect
 
 Array = npt.NDArray[np.float64]
 
 
-def stats_us(values: Array) -> dict[str, float] | None:
+def stats_us(values: Array) -> Stats | None:
     v = values[~np.isnan(values)]
     if v.size == 0:
         return None
     p50, p99, p999 = np.percentile(v, [50, 99, 99.9])
-    return {
-        "p50": round(float(p50), 2),
-        "p99": round(float(p99), 2),
-        "p999": round(float(p999), 2),
-        "max": round(float(np.max(v)), 2),
-        "mean": round(float(np.mean(v)), 2),
-    }
+    return Stats(
+        p50=round(float(p50), 2),
+        p99=round(float(p99), 2),
+        p999=round(float(p999), 2),
+        max=round(float(np.max(v)), 2),
+        mean=round(float(np.mean(v)), 2),
+    )
 
 
-def lateness_summary(lateness_us: Array, period_us: float) -> dict[str, Any]:
+def lateness_summary(lateness_us: Array, period_us: float) -> Lateness:
     v = lateness_us[~np.isnan(lateness_us)]
     missed = int(np.count_nonzero(v > period_us / 2))
     periods = np.diff(v) + period_us if v.size > 1 else np.array([])
-    return {
-        "lateness_us": stats_us(v),
-        "missed_deadlines": missed,
-        "period_us_measured": stats_us(periods) if periods.size else None,
-    }
+    return Lateness(stats_us(v), missed, stats_us(periods) if periods.size else None)
+
+
+def _stat(lat: Lateness | None, key: str) -> float | None:
+    """``key`` (p99, max) of a lateness's statistics; None when there are none."""
+    s = lat.lateness_us if lat is not None else None
+    return None if s is None else float(getattr(s, key))
 
 
 def timing_checks(
-    t: dict[str, Any], expect: TimingExpect | None, *, realtime: bool
+    t: TimingSummary, expect: TimingExpect | None, *, realtime: bool
 ) -> list[CheckResult]:
     if expect is None:
         return []
     out: list[CheckResult] = []
-    lat = t.get("lateness_us") or {}
+    lat = t.lateness
+    ref = t.reference.lateness if t.reference is not None else None  # None: no floor
     for name, value, limit in (
-        ("timing.p99_lateness_us", lat.get("p99"), expect.p99_lateness_us),
-        ("timing.max_lateness_us", lat.get("max"), expect.max_lateness_us),
-        ("timing.missed_deadlines", t.get("missed_deadlines"), expect.max_missed_deadlines),
+        ("timing.p99_lateness_us", _stat(lat, "p99"), expect.p99_lateness_us),
+        ("timing.max_lateness_us", _stat(lat, "max"), expect.max_lateness_us),
+        (
+            "timing.missed_deadlines",
+            lat.missed_deadlines if lat is not None else None,
+            expect.max_missed_deadlines,
+        ),
     ):
         if limit is None:
             continue
@@ -70,10 +76,12 @@ def timing_checks(
             continue
         c = at_most(name, value, limit)
         if c is not None:
-            reference = t.get("reference") or {}  # None: no floor in this run
-            ref = reference.get("lateness_us") or {}
             key = name.split(".")[1].replace("_lateness_us", "")
-            ref_val = ref.get(key) if key in ("p99", "max") else reference.get("missed_deadlines")
+            ref_val = (
+                _stat(ref, key)
+                if key in ("p99", "max")
+                else (ref.missed_deadlines if ref is not None else None)
+            )
             out.append(
                 CheckResult(
                     c.name,
@@ -84,7 +92,7 @@ def timing_checks(
                 )
             )
     out += _vs_floor_checks(t, expect, realtime=realtime)
-    comp = (t.get("compute_us") or {}).get("p99")
+    comp = t.compute_us.p99 if t.compute_us is not None else None
     c = at_most("timing.p99_compute_us", comp, expect.p99_compute_us)
     if c is not None:
         out.append(c)
@@ -92,12 +100,11 @@ def timing_checks(
 
 
 def _vs_floor_checks(
-    t: dict[str, Any], expect: TimingExpect, *, realtime: bool
+    t: TimingSummary, expect: TimingExpect, *, realtime: bool
 ) -> list[CheckResult]:
     """Lateness over the concurrent floor's, each divided by at least the floor resolution."""
     out: list[CheckResult] = []
-    lat = t.get("lateness_us") or {}
-    ref = (t.get("reference") or {}).get("lateness_us") or {}
+    ref = t.reference.lateness if t.reference is not None else None
     for key, limit in (
         ("p99", expect.p99_lateness_vs_floor),
         ("max", expect.max_lateness_vs_floor),
@@ -112,7 +119,7 @@ def _vs_floor_checks(
                 )
             )
             continue
-        value, floor = lat.get(key), ref.get(key)
+        value, floor = _stat(t.lateness, key), _stat(ref, key)
         if value is None or floor is None:
             out.append(
                 CheckResult(name, None, limit, False, note="no concurrent floor in this run")

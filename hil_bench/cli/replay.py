@@ -61,10 +61,10 @@ def replay(log: Path, scenario_file: Path, overrides: tuple[str, ...], out_dir: 
         shutil.rmtree(run_dir, ignore_errors=True)  # nothing ran: leave no half a run folder
         raise input_error(f"cannot replay: {exc}") from None
     click.echo(summary(result.report, run_dir))
-    r = result.report.replay or {}
-    click.echo(
-        f"  replay: {r['compared']} commands compared, max difference "
-        f"{r['max_difference_nmm']} N·mm"
-    )
+    r = result.report.replay
+    if r is not None:
+        click.echo(
+            f"  replay: {r.compared} commands compared, max difference {r.max_difference_nmm} N·mm"
+        )
     if not result.passed:
         raise SystemExit(EXIT_FAIL)

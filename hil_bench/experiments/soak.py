@@ -137,7 +137,7 @@ def soak(
             res.interrupted = True
             break
         res.runs = k
-        res.cycles += int(rep.timing["cycles"])
+        res.cycles += rep.timing.cycles
         res.frames_sent += frames.sent
         res.frames_missing += frames.missing
         res.frames_rejected += frames.rejected + frames.dsp_rejected
@@ -154,7 +154,7 @@ def soak(
             _fds(proc),
             proc.num_threads(),
             rep.passed,
-            int(rep.timing["cycles"]),
+            rep.timing.cycles,
             frames.missing,
             frames.rejected + frames.dsp_rejected,
         )

@@ -85,6 +85,7 @@ import yaml
 
 from hil_bench.bus.isolation import die_with_parent
 from hil_bench.core.yamlsource import YamlSourceError, load_value
+from hil_bench.output.sections import FaultSeen, SwitchSummary
 from hil_bench.output.trace import COL, COLUMNS, RerunTrace, TraceBuffer
 from hil_bench.run.runner import RunOptions, RunResult, SetupError, run_scenario
 from hil_bench.scenario.schema import KE_KEY as KE_KEY  # re-exported: the sweep's keys
@@ -268,17 +269,17 @@ class Outcome(Protocol):
     """What ``classify`` reads of a run's ``Report``."""
 
     @property
-    def faults(self) -> list[dict[str, Any]]: ...
+    def faults(self) -> list[FaultSeen]: ...
     @property
     def aborted(self) -> bool: ...
     @property
-    def switch(self) -> dict[str, Any]: ...
+    def switch(self) -> SwitchSummary: ...
 
 
 def _first_switch(report: Outcome, dof: str) -> float | None:
-    for e in report.switch["events"]:
-        if e["to"] == "torque" and e["dof"] == dof:
-            return float(e["t_s"])
+    for e in report.switch.events:
+        if e.to_mode == "torque" and e.dof == dof:
+            return float(e.t_s)
     return None
 
 
@@ -309,7 +310,7 @@ def classify(
     if report.aborted:
         out["verdict"] = "error"
         return out
-    if report.switch["contact_lost"]:
+    if report.switch.contact_lost:
         out["verdict"] = "contact_lost"
         return out
     t_sw = _first_switch(report, torque_dof)
@@ -373,20 +374,20 @@ def record_of(spec: JobSpec, sc: Scenario, result: RunResult) -> dict[str, Any]:
             "stability": stability,
             "metrics": rep.metrics,
             "switch": {
-                "count": sw["count"],
+                "count": sw.count,
                 "t_s": _first_switch(rep, contact.torque_dof),
-                "max_jump_nmm": sw["max_jump_nmm"],
-                "overshoot_pct": sw["overshoot_pct"],
-                "settling_time_s": sw["settling_time_s"],
-                "contact_lost": sw["contact_lost"],
+                "max_jump_nmm": sw.max_jump_nmm,
+                "overshoot_pct": sw.overshoot_pct,
+                "settling_time_s": sw.settling_time_s,
+                "contact_lost": sw.contact_lost,
                 "contact_loss_t_s": (
-                    sw["contact_loss_events"][0]["t_s"] if sw.get("contact_loss_events") else None
+                    sw.contact_loss_events[0].t_s if sw.contact_loss_events else None
                 ),
             },
             "passed": rep.passed,
             "aborted": rep.aborted,
             "abort_reason": rep.abort_reason,
-            "faults": [f["name"] for f in rep.faults],
+            "faults": [f.name for f in rep.faults],
             "seed": sc.seed,
             "cycles": result.trace.rows,
             "trace_sha256": trace_sha256(result.trace),

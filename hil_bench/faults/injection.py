@@ -41,6 +41,7 @@ from hil_bench.checks.plausibility import Monitor
 from hil_bench.control import ControlEvent, Measurement, Phase, Reference
 from hil_bench.core.clock import Clock
 from hil_bench.faults.bus import FaultBus
+from hil_bench.output.sections import Detection, InjectedFault
 from hil_bench.output.trace import COL, Event, EventKind, TraceBuffer
 from hil_bench.scenario.faults import BusFlood, HostStall, _BusFault, _Fault
 from hil_bench.scenario.schema import Scenario
@@ -234,7 +235,7 @@ class Injection:
         events: Sequence[Event],
         ctrl_events: Sequence[tuple[int, ControlEvent]],
         completed: bool,
-    ) -> tuple[list[dict[str, Any]], dict[str, Any], list[CheckResult]]:
+    ) -> tuple[list[InjectedFault], dict[str, Detection], list[CheckResult]]:
         """``(injected_faults, detections, checks)`` for the report."""
         rows = buf.rows
         dt = self.period_us * 1e-6
@@ -246,40 +247,28 @@ class Injection:
         holds = _holds(ctrl_events, buf)
         affected = self.faultbus.affected() if self.faultbus is not None else {}
         records = {r.index: r for r in self.emulator.records} if self.emulator else {}
-        out: list[dict[str, Any]] = []
+        out: list[InjectedFault] = []
         worst_pos: list[float] = []
         worst_trq: list[float] = []
         for i, f in enumerate(self.faults):
             a, b = self._window(f, rows)
-            entry: dict[str, Any] = {
-                "index": i,
-                "kind": f.kind_name(),
-                "target": f.target,
-                "params": f.params(),
-                "at_s": round(f.start_s(self.period_us), 6),
-                "until_s": None if f.duration_s is None else round(f.end_s(self.period_us), 6),
-                "instant": f.instant,
-            }
+            extra: dict[str, Any] = {}  # what applies to this fault's kind only
             injected = a < rows
             if i in records:
                 rec = records[i]
                 injected = rec.applied_ns is not None
-                entry["detail"] = rec.detail
+                extra["detail"] = rec.detail
                 if rec.samples:
-                    entry["samples_affected"] = rec.samples
+                    extra["samples_affected"] = rec.samples
             if i in affected:
                 n, _first = affected[i]
-                entry["frames_affected"] = n
+                extra["frames_affected"] = n
                 if isinstance(f, BusFlood):
-                    entry["detail"] = f"{n} frames of id 0x{f.arbitration_id:03X}"
-            entry["injected"] = injected
-            entry["injected_cycle"] = a if injected else None
-            entry["injected_t_s"] = round(a * dt, 6) if injected else None
+                    extra["detail"] = f"{n} frames of id 0x{f.arbitration_id:03X}"
             first = self._first_detection(a, b + grace) if injected else None
             if first is not None:
                 name, c = first
-                entry.update(
-                    detected=True,
+                extra.update(
                     detected_cycle=c,
                     detected_t_s=round(c * dt, 6),
                     detected_after_cycles=c - a,
@@ -289,31 +278,42 @@ class Injection:
                     else None,
                     also_detected=[n for n in self._names_in(a, b + grace) if n != name],
                 )
-            else:
-                entry.update(detected=False, detected_cycle=None, detected_by=None)
             hi = min(b + after, rows)
             pos, trq = worst_errors(buf, a, hi, holds) if injected else (None, None)
-            entry["worst_position_error_deg"] = _r(pos)
-            entry["worst_torque_error_nmm"] = _r(trq)
-            entry["error_window_s"] = [round(a * dt, 6), round(hi * dt, 6)]
             if pos is not None:
                 worst_pos.append(pos)
             if trq is not None:
                 worst_trq.append(trq)
-            entry["reaction"] = (
-                self._reaction(buf, events, ctrl_events, a, hi, completed)
-                if injected
-                else "not reached"
+            out.append(
+                InjectedFault(
+                    index=i,
+                    kind=f.kind_name(),
+                    target=f.target,
+                    params=f.params(),
+                    at_s=round(f.start_s(self.period_us), 6),
+                    until_s=None if f.duration_s is None else round(f.end_s(self.period_us), 6),
+                    instant=f.instant,
+                    injected=injected,
+                    injected_cycle=a if injected else None,
+                    injected_t_s=round(a * dt, 6) if injected else None,
+                    detected=first is not None,
+                    worst_position_error_deg=_r(pos),
+                    worst_torque_error_nmm=_r(trq),
+                    error_window_s=(round(a * dt, 6), round(hi * dt, 6)),
+                    reaction=self._reaction(buf, events, ctrl_events, a, hi, completed)
+                    if injected
+                    else "not reached",
+                    **extra,
+                )
             )
-            out.append(entry)
         detections = {
-            name: {
-                "cycles": len(d.cycles),
-                "occurrences": d.occurrences,
-                "first_cycle": d.cycles[0],
-                "first_t_s": round(d.first_t_s, 6),
-                "first_detail": d.first_detail,
-            }
+            name: Detection(
+                cycles=len(d.cycles),
+                occurrences=d.occurrences,
+                first_cycle=d.cycles[0],
+                first_t_s=round(d.first_t_s, 6),
+                first_detail=d.first_detail,
+            )
             for name, d in self.detections.items()
         }
         checks = self._checks(out, rows, completed, worst_pos, worst_trq)
@@ -368,7 +368,7 @@ class Injection:
 
     def _checks(
         self,
-        faults: list[dict[str, Any]],
+        faults: list[InjectedFault],
         rows: int,
         completed: bool,
         worst_pos: list[float],
@@ -376,8 +376,8 @@ class Injection:
     ) -> list[CheckResult]:
         ex = self.sc.expect
         checks: list[CheckResult] = []
-        reached = [f for f in faults if f["at_s"] < rows * self.period_us * 1e-6]
-        missing = [f"{f['index']}:{f['kind']}" for f in reached if not f["injected"]]
+        reached = [f for f in faults if f.at_s < rows * self.period_us * 1e-6]
+        missing = [f"{f.index}:{f.kind}" for f in reached if not f.injected]
         if self.faults:
             checks.append(CheckResult("faults.injected", missing, [], not missing))
         starts = sorted(self._cycle_of(f.start_ns(self.period_us)) for f in self.faults) or [0]

@@ -24,6 +24,14 @@ from xml.etree import ElementTree as ET
 
 from hil_bench.core.rtinfo import RealtimeInfo as RealtimeInfo  # part of the report
 from hil_bench.output.checkresult import CheckResult
+from hil_bench.output.sections import (
+    Detection,
+    FaultSeen,
+    InjectedFault,
+    ReplayInfo,
+    SwitchSummary,
+    TimingSummary,
+)
 from hil_bench.output.trace import Event, EventKind
 
 #: Version of report.json's layout; bump it when a reader would have to change.
@@ -90,7 +98,11 @@ class HostInfo:
 
 @dataclass(frozen=True)
 class Report:
-    """One run's result; sections made by other modules stay their plain JSON values."""
+    """One run's result, typed throughout; it becomes JSON only in ``to_json``.
+
+    ``metrics`` stays a mapping: its names are the tracking metrics', which grow
+    with the checks (and report.json's schema leaves them open); ``detections``
+    is keyed by the open set of detection names, ``can_errors`` by error kind."""
 
     scenario: str
     description: str
@@ -105,16 +117,16 @@ class Report:
     judged: bool
     duration_s: float
     metrics: dict[str, float | None]
-    switch: dict[str, Any]
-    timing: dict[str, Any]
+    switch: SwitchSummary
+    timing: TimingSummary
     checks: list[CheckResult]
-    faults: list[dict[str, Any]]
-    injected_faults: list[dict[str, Any]]
-    detections: dict[str, Any]
+    faults: list[FaultSeen]
+    injected_faults: list[InjectedFault]
+    detections: dict[str, Detection]
     frames: Frames
     host: HostInfo
     traffic_log: str | None
-    replay: dict[str, Any] | None
+    replay: ReplayInfo | None
     stop: StopInfo
     events: list[Event]
     bus: str
@@ -153,6 +165,12 @@ class Report:
             artifact_errors=list(doc.get("artifact_errors") or []),
             can_errors=dict(doc.get("can_errors") or {}),
             checks=[CheckResult(**c) for c in doc["checks"]],
+            switch=SwitchSummary.from_json(doc["switch"]),
+            timing=TimingSummary.from_json(doc["timing"]),
+            faults=[FaultSeen(**f) for f in doc["faults"]],
+            injected_faults=[InjectedFault.from_json(f) for f in doc["injected_faults"]],
+            detections={k: Detection(**d) for k, d in doc["detections"].items()},
+            replay=ReplayInfo(**doc["replay"]) if doc["replay"] is not None else None,
             frames=Frames(**doc["frames"]),
             host=HostInfo.from_json(doc["host"]),
             stop=StopInfo(**doc["stop"]),
@@ -181,12 +199,12 @@ class Report:
             "judged": self.judged,
             "duration_s": self.duration_s,
             "metrics": self.metrics,
-            "switch": self.switch,
-            "timing": self.timing,
+            "switch": self.switch.to_json(),
+            "timing": self.timing.to_json(),
             "checks": [c.as_dict() for c in self.checks],
-            "faults": self.faults,
-            "injected_faults": self.injected_faults,
-            "detections": self.detections,
+            "faults": [dataclasses.asdict(f) for f in self.faults],
+            "injected_faults": [f.to_json() for f in self.injected_faults],
+            "detections": {k: dataclasses.asdict(d) for k, d in self.detections.items()},
             "frames": {
                 "sent": self.frames.sent,
                 "received": self.frames.received,
@@ -204,7 +222,7 @@ class Report:
                 "realtime": self.host.realtime.to_json(),
             },
             "traffic_log": self.traffic_log,
-            "replay": self.replay,
+            "replay": dataclasses.asdict(self.replay) if self.replay is not None else None,
             "stop": self.stop.to_json(),
             "events": [
                 {"t_s": round(e.t_s, 6), "cycle": e.cycle, "kind": str(e.kind), "text": e.text}
@@ -275,7 +293,19 @@ def with_artifact_errors(report: Report, errors: list[str]) -> Report:
     return dataclasses.replace(report, artifact_errors=merged, passed=False)
 
 
-_TYPED = ("checks", "frames", "host", "stop", "events")
+_TYPED = (
+    "checks",
+    "switch",
+    "timing",
+    "faults",
+    "injected_faults",
+    "detections",
+    "replay",
+    "frames",
+    "host",
+    "stop",
+    "events",
+)
 _PLAIN = tuple(f for f in Report.__dataclass_fields__ if f not in _TYPED)
 
 
@@ -328,18 +358,18 @@ def summary(report: Report, run_dir: Path | None = None) -> str:
             )
     lines.append("  metrics: " + ", ".join(f"{k}={_fmt(v)}" for k, v in report.metrics.items()))
     t = report.timing
-    comp = t.get("compute_us") or {}
-    lat = t.get("lateness_us") or {}
-    ref = ((t.get("reference") or {}).get("lateness_us")) or {}
-    timing = f"  timing: {t['cycles']} cycles, controller p99 {_fmt(comp.get('p99'))} us"
-    if lat:
+    comp = t.compute_us.p99 if t.compute_us is not None else None
+    timing = f"  timing: {t.cycles} cycles, controller p99 {_fmt(comp)} us"
+    if t.lateness is not None and t.lateness.lateness_us is not None:
+        lat = t.lateness.lateness_us
+        ref = t.reference.lateness.lateness_us if t.reference is not None else None
         timing += (
-            f", lateness p99 {_fmt(lat.get('p99'))} us (bare sleep loop "
-            f"{_fmt(ref.get('p99'))}), max {_fmt(lat.get('max'))} us "
-            f"({_fmt(ref.get('max'))}), missed {t.get('missed_deadlines')}"
+            f", lateness p99 {_fmt(lat.p99)} us (bare sleep loop "
+            f"{_fmt(ref.p99 if ref else None)}), max {_fmt(lat.max)} us "
+            f"({_fmt(ref.max if ref else None)}), missed {t.lateness.missed_deadlines}"
         )
-    if t.get("realtime_factor"):
-        timing += f", {t['realtime_factor']}x real time"
+    if t.realtime_factor:
+        timing += f", {t.realtime_factor}x real time"
     lines.append(timing)
     f = report.frames
     lines.append(
@@ -376,7 +406,7 @@ def junit_xml(
     totals = {"tests": 0, "failures": 0, "errors": 0, "skipped": 0}
     total_time = 0.0
     for i, (report, run_dir) in enumerate(reports):
-        wall_s = float(report.timing.get("wall_s") or 0.0)
+        wall_s = float(report.timing.wall_s or 0.0)
         total_time += wall_s
         suite = ET.SubElement(root, "testsuite", name=report.scenario, id=str(i))
         if started is not None and i < len(started):

@@ -8,7 +8,6 @@ I/O, so a report can be rebuilt from a record in a test.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -19,6 +18,7 @@ from hil_bench.checks.tracking import tracking_checks, tracking_metrics
 from hil_bench.control import ControlEvent
 from hil_bench.faults.injection import Injection
 from hil_bench.output.report import Frames, HostInfo, RealtimeInfo, Report, StopInfo
+from hil_bench.output.sections import FaultSeen, FloorReference, ReplayInfo, TimingSummary
 from hil_bench.output.trace import Event, TraceBuffer
 from hil_bench.run.loop import Samples
 from hil_bench.run.supervisor import StopDecision, StopKind
@@ -61,39 +61,34 @@ class RunRecord:
     dsp_intervals_us: list[int] = field(default_factory=list)
     fault_rx_ns: int | None = None
     last_cmd_ns: int = 0
-    reference: dict[str, Any] | None = None  # the concurrent floor's lateness (real time)
+    reference: FloorReference | None = None  # the concurrent floor's lateness (real time)
     realtime: RealtimeInfo = field(default_factory=RealtimeInfo)  # the OS policy granted
     wall_s: float = 0.0
     notes: list[str] = field(default_factory=list)
     traffic_log: str | None = None
-    replay: dict[str, Any] | None = None
+    replay: ReplayInfo | None = None
     recording: str | None = None
     recording_error: str | None = None
 
 
-def _timing(sc: Scenario, r: RunRecord) -> dict[str, Any]:
+def _timing(sc: Scenario, r: RunRecord) -> TimingSummary:
     buf = r.buf
-    lat = (
-        lateness_summary(buf.column("lateness_us"), sc.period_us)
-        if not r.lockstep
-        else {"lateness_us": None, "missed_deadlines": None, "period_us_measured": None}
-    )
     s = r.samples
-    return {
-        "cycles": buf.rows,
-        "period_us": sc.period_us,
-        **lat,
-        "latency_us": stats_us(np.array(s.latency_us)) if s.latency_us else None,
-        "round_trip_us": stats_us(np.array(s.rtt_us)) if s.rtt_us else None,
-        "compute_us": stats_us(buf.column("ctrl_us")),
-        "loop_us": stats_us(buf.column("loop_us")),
-        "dsp_max_cmd_interval_us": max(r.dsp_intervals_us) if r.dsp_intervals_us else None,
-        "reference": r.reference,
-        "wall_s": round(r.wall_s, 3),
-        "realtime_factor": round(buf.rows * sc.period_us * 1e-6 / r.wall_s, 2)
-        if r.wall_s
-        else None,
-    }
+    return TimingSummary(
+        cycles=buf.rows,
+        period_us=sc.period_us,
+        lateness=None  # lock-step has no schedule to be late against
+        if r.lockstep
+        else lateness_summary(buf.column("lateness_us"), sc.period_us),
+        latency_us=stats_us(np.array(s.latency_us)) if s.latency_us else None,
+        round_trip_us=stats_us(np.array(s.rtt_us)) if s.rtt_us else None,
+        compute_us=stats_us(buf.column("ctrl_us")),
+        loop_us=stats_us(buf.column("loop_us")),
+        dsp_max_cmd_interval_us=max(r.dsp_intervals_us) if r.dsp_intervals_us else None,
+        reference=r.reference,
+        wall_s=round(r.wall_s, 3),
+        realtime_factor=round(buf.rows * sc.period_us * 1e-6 / r.wall_s, 2) if r.wall_s else None,
+    )
 
 
 def _fault_checks(sc: Scenario, r: RunRecord) -> list[CheckResult]:
@@ -197,7 +192,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
         switch=sm,
         timing=timing,
         checks=checks,
-        faults=[{"name": k, "t_s": round(v, 6)} for k, v in r.faults_seen.items()],
+        faults=[FaultSeen(k, round(v, 6)) for k, v in r.faults_seen.items()],
         injected_faults=injected,
         detections=detections,
         frames=Frames(

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import IO, Any
 
 from hil_bench.core.clock import MonotonicClock
+from hil_bench.output.sections import FloorReference
 from hil_bench.run.realtime import _POLICIES, LinuxOs, OsApi
 
 STOP_POLL_S = 0.05  # how often the wait for ``ready`` looks at the run's stop flag
@@ -279,7 +280,7 @@ class ConcurrentFloor:
         finally:
             self._window_ns = (start, time.monotonic_ns())
 
-    def reference(self) -> dict[str, Any] | None:
+    def reference(self) -> FloorReference | None:
         """Stop the floor; the lateness statistics of its ticks inside the loop's span."""
         if not self._running:
             return None
@@ -295,13 +296,13 @@ class ConcurrentFloor:
         from hil_bench.checks.timing import lateness_summary
 
         late = np.array(samples.window_us(*self._window_ns))
-        return {
-            "kind": "concurrent",
-            "policy": samples.policy,
-            "priority": samples.priority,
-            "cycles": int(late.size),
-            **lateness_summary(late, self.period_us),
-        }
+        return FloorReference(
+            "concurrent",
+            samples.policy,
+            samples.priority,
+            int(late.size),
+            lateness_summary(late, self.period_us),
+        )
 
     def close(self) -> None:
         self._running = False

@@ -47,6 +47,7 @@ from hil_bench.control import hybrid as controller
 from hil_bench.core.clock import Clock, MonotonicClock, SimClock
 from hil_bench.faults.injection import Injection, InjectionError
 from hil_bench.output.report import RealtimeInfo, Report, try_write_report, with_artifact_errors
+from hil_bench.output.sections import FloorReference, ReplayInfo
 from hil_bench.output.trace import (
     COLUMNS,
     Event,
@@ -444,7 +445,7 @@ class Runner:
             decision = END
             setup_error: SetupError | None = None
             peer: Peer | None = None
-            reference: dict[str, Any] | None = None
+            reference: FloorReference | None = None
             wall0 = time.perf_counter()
             try:
                 try:
@@ -538,7 +539,7 @@ class Runner:
         self,
         decision: StopDecision,
         stop_info: Any,
-        reference: dict[str, Any] | None,
+        reference: FloorReference | None,
         wall_s: float,
     ) -> RunRecord:
         link, sup = self.link, self.supervisor
@@ -578,7 +579,9 @@ class Runner:
             wall_s=wall_s,
             notes=self.notes,
             traffic_log=self.canlog.path.name if self.canlog is not None else None,
-            replay=self._replay.command_differences() if self._replay is not None else None,
+            replay=ReplayInfo(**self._replay.command_differences())
+            if self._replay is not None
+            else None,
             recording="trace.rrd" if self.trace is not None and self.opt.out_dir else None,
             recording_error=repr(self.trace.error) if self.trace and self.trace.error else None,
         )

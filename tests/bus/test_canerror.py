@@ -106,7 +106,7 @@ def test_bus_off_aborts_cleanly_and_still_disables() -> None:
     assert rep.aborted
     assert rep.abort_reason is not None
     assert rep.abort_reason.startswith(f"CAN bus-off on {rep.bus} (bus-off): ")
-    assert rep.timing["cycles"] <= 2
+    assert rep.timing.cycles <= 2
     assert rep.stop.disable_sent and rep.stop.motors_disabled is True
 
 

@@ -103,9 +103,10 @@ def test_replay_reproduces_the_run_and_its_commands(paper_run, tmp_path):
     (replayed,) = tmp_path.glob("*/report.json")
     rep2 = Report.from_json(json.loads(replayed.read_text()))
     assert rep2.metrics == rep.metrics
-    assert rep2.switch["events"] == rep.switch["events"]
-    assert rep2.replay["compared"] == rep2.replay["recorded"] > 2900
-    assert rep2.replay["max_difference_nmm"] == 0.0
+    assert rep2.switch.events == rep.switch.events
+    assert rep2.replay is not None
+    assert rep2.replay.compared == rep2.replay.recorded > 2900
+    assert rep2.replay.max_difference_nmm == 0.0
     assert (replayed.parent / "trace.rrd").stat().st_size > 0
 
 

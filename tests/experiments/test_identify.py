@@ -80,7 +80,7 @@ def truth_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 def test_every_answered_command_becomes_one_cycle(tmp_path: Path) -> None:
     log, report = _record("glass_plate_contact", tmp_path, duration_s=0.5)
     data = read_cycles([log])
-    assert data.cycles == report.timing["cycles"]
+    assert data.cycles == report.timing.cycles
     assert [(s.start, s.stop) for s in data.segments] == [(0, data.cycles)]
     assert data.unanswered == 0
     # the commands are those the run sent, to the codec's 0.05 N·mm resolution

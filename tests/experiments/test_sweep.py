@@ -33,6 +33,7 @@ from hil_bench.experiments.sweep import (
     run_sweep,
     stability_analysis,
 )
+from hil_bench.output.sections import FaultSeen, SwitchEvent, SwitchSummary
 from hil_bench.output.trace import COL, TraceBuffer
 from hil_bench.scenario.schema import ScenarioError
 
@@ -108,9 +109,9 @@ def test_unknown_key_is_the_scenario_validation_message(tmp_path: Path) -> None:
 class Outcome:
     """The parts of a Report that ``classify`` reads."""
 
-    faults: list[dict[str, Any]]
+    faults: list[FaultSeen]
     aborted: bool
-    switch: dict[str, Any]
+    switch: SwitchSummary
 
 
 def _synthetic(error: np.ndarray, *, switch_t_s: float = 0.5) -> tuple[TraceBuffer, Outcome]:
@@ -122,10 +123,15 @@ def _synthetic(error: np.ndarray, *, switch_t_s: float = 0.5) -> tuple[TraceBuff
     report = Outcome(
         faults=[],
         aborted=False,
-        switch={
-            "contact_lost": False,
-            "events": [{"t_s": switch_t_s, "dof": "flexion", "from": "position", "to": "torque"}],
-        },
+        switch=SwitchSummary(
+            count=1,
+            events=[SwitchEvent(switch_t_s, "flexion", "position", "torque", 0.0)],
+            max_jump_nmm=None,
+            overshoot_pct=None,
+            settling_time_s=None,
+            contact_lost=False,
+            contact_loss_events=[],
+        ),
     )
     return buf, report
 
@@ -164,14 +170,14 @@ def test_classify_precedence() -> None:
         target_nmm=300.0, torque_dof="flexion", band_pct=5.0, settle_window_s=0.3, period_s=1e-3
     )
     assert (
-        classify(buf, replace(report, faults=[{"name": "over_torque"}], aborted=True), **kw)[
+        classify(buf, replace(report, faults=[FaultSeen("over_torque", 0.0)], aborted=True), **kw)[
             "verdict"
         ]
         == "fault"
     )
-    lost = replace(report, switch={**report.switch, "contact_lost": True})
+    lost = replace(report, switch=replace(report.switch, contact_lost=True))
     assert classify(buf, lost, **kw)["verdict"] == "contact_lost"
-    none = replace(report, switch={"contact_lost": False, "events": []})
+    none = replace(report, switch=replace(report.switch, count=0, events=[]))
     assert classify(buf, none, **kw)["verdict"] == "no_contact"
 
 

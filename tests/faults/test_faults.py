@@ -75,16 +75,8 @@ def test_shipped_fault_scenario_passes_with_its_expected_outcome(path):
     assert rep.stop.motors_disabled is True
     assert len(rep.injected_faults) == len(sc.faults)
     for entry in rep.injected_faults:
-        assert entry["injected"], entry
-        for key in (
-            "injected_t_s",
-            "detected",
-            "detected_by",
-            "reaction",
-            "worst_position_error_deg",
-            "worst_torque_error_nmm",
-        ):
-            assert key in entry
+        assert entry.injected, entry
+        assert entry.injected_t_s is not None and entry.reaction, entry
     names = {c.name for c in rep.checks}
     for d in sc.expect.detection_list():
         assert f"detections.{d.name}" in names
@@ -114,7 +106,7 @@ def test_random_drops_are_deterministic_for_a_seed_and_change_with_it():
     assert a.injected_faults == b.injected_faults and a.metrics == b.metrics
     assert a.detections == b.detections
     c = run_scenario(load_scenario(path, ["seed=99"]), quick()).report
-    assert c.injected_faults[0]["frames_affected"] != a.injected_faults[0]["frames_affected"]
+    assert c.injected_faults[0].frames_affected != a.injected_faults[0].frames_affected
 
 
 def test_flood_changes_nothing_the_controller_sees():
@@ -184,8 +176,8 @@ def test_emulator_faults_also_run_in_real_time():
         ),
         quick(duration_s=0.4, measure_floor=False),
     ).report
-    assert rep.injected_faults[0]["injected"]
-    assert "internal" in [f["name"] for f in rep.faults]
+    assert rep.injected_faults[0].injected
+    assert "internal" in [f.name for f in rep.faults]
     assert rep.stop.motors_disabled
 
 

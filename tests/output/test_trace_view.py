@@ -40,7 +40,7 @@ def test_each_signal_entity_is_one_compact_chunk(contact_run):
         if not ch.is_static:
             per_entity.setdefault(str(ch.entity_path), []).append(ch.to_record_batch().num_rows)
     for entity in SERIES:
-        assert per_entity["/" + entity] == [rep.timing["cycles"]] == [2000], entity
+        assert per_entity["/" + entity] == [rep.timing.cycles] == [2000], entity
 
 
 def _rerun_cli(args: list[str], config_dir: Path) -> subprocess.CompletedProcess[str]:
@@ -103,7 +103,7 @@ def test_the_control_mode_is_written_by_name(contact_run):
     flat = [x for t in texts for x in (t if isinstance(t, list) else [t])]
     assert flat[0] == "abduction: position, flexion: position"
     assert "flexion: position -> torque" in flat
-    assert rep.switch["count"] >= 1
+    assert rep.switch.count >= 1
 
 
 def _views(container) -> list[rrb.TimeSeriesView]:

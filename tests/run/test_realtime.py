@@ -19,6 +19,7 @@ from click.testing import CliRunner
 
 from hil_bench.checks.timing import timing_checks
 from hil_bench.cli import main
+from hil_bench.output.sections import FloorReference, Lateness, Stats, TimingSummary
 from hil_bench.run.floor import FloorError, FloorSamples, ReferenceFloor
 from hil_bench.run.realtime import (
     RealtimeError,
@@ -318,19 +319,41 @@ def test_realtime_run_has_a_concurrent_floor_over_the_loop():
     rep = run_scenario(
         _realtime_scenario(), RunOptions(recording=False, handle_sigint=False, duration_s=0.2)
     ).report
-    ref = rep.timing["reference"]
-    assert ref["kind"] == "concurrent" and ref["policy"] == "normal"
+    ref = rep.timing.reference
+    assert ref is not None and ref.kind == "concurrent" and ref.policy == "normal"
     # paired: only the floor's ticks inside the loop, about as many as the loop's cycles
-    assert 0 < ref["cycles"] <= rep.timing["cycles"] + 5
-    assert ref["lateness_us"]["p99"] is not None
+    assert 0 < ref.cycles <= rep.timing.cycles + 5
+    assert ref.lateness.lateness_us is not None
 
 
 # -- relative limits --------------------------------------------------------------------
 
 
-def _timing(bench_p99: float, floor_p99: float | None, bench_max: float = 0, floor_max: float = 0):
-    ref = None if floor_p99 is None else {"lateness_us": {"p99": floor_p99, "max": floor_max}}
-    return {"lateness_us": {"p99": bench_p99, "max": bench_max}, "reference": ref}
+def _late(p99: float, max_us: float) -> Lateness:
+    return Lateness(Stats(p50=0.0, p99=p99, p999=p99, max=max_us, mean=0.0), 0, None)
+
+
+def _timing(
+    bench_p99: float, floor_p99: float | None, bench_max: float = 0, floor_max: float = 0
+) -> TimingSummary:
+    ref = (
+        None
+        if floor_p99 is None
+        else FloorReference("concurrent", "normal", 0, 1, _late(floor_p99, floor_max))
+    )
+    return TimingSummary(
+        cycles=1,
+        period_us=1000,
+        lateness=_late(bench_p99, bench_max),
+        latency_us=None,
+        round_trip_us=None,
+        compute_us=None,
+        loop_us=None,
+        dsp_max_cmd_interval_us=None,
+        reference=ref,
+        wall_s=0.0,
+        realtime_factor=None,
+    )
 
 
 def test_vs_floor_ratio_passes_and_fails_on_the_ratio():
@@ -399,7 +422,7 @@ def test_absolute_limits_without_a_floor_are_judged_not_a_crash():
     """Regression: a real-time run without a floor (``measure_floor=False``) and with
     absolute timing limits raised AttributeError on ``reference: None`` in the report."""
     ex = TimingExpect(p99_lateness_us=100, max_missed_deadlines=0)
-    t = {"lateness_us": {"p99": 40.0, "max": 90.0}, "missed_deadlines": 0, "reference": None}
+    t = _timing(40.0, None, 90.0)  # missed_deadlines 0, reference None
     checks = {c.name: c for c in timing_checks(t, ex, realtime=True)}
     assert checks["timing.p99_lateness_us"].passed
     assert checks["timing.missed_deadlines"].passed
@@ -427,7 +450,7 @@ def test_a_floor_that_cannot_start_is_a_note_and_the_run_goes_on(monkeypatch):
     rep = run_scenario(
         _realtime_scenario(), RunOptions(recording=False, handle_sigint=False, duration_s=0.05)
     ).report
-    assert rep.timing["reference"] is None and not rep.aborted
+    assert rep.timing.reference is None and not rep.aborted
     notes = [e.text for e in rep.events if e.kind == "note"]
     assert any("no reference floor in this run" in t for t in notes), notes
 

@@ -85,7 +85,9 @@ def test_the_document_has_no_nan_like_the_file(tmp_path):
     r = run_scenario(
         load_scenario(SC / "watchdog_trip.yaml"), RunOptions(recording=False, handle_sigint=False)
     )
-    rep = dataclasses.replace(r.report, switch={**r.report.switch, "max_jump_nmm": math.nan})
+    rep = dataclasses.replace(
+        r.report, switch=dataclasses.replace(r.report.switch, max_jump_nmm=math.nan)
+    )
     doc = rep.to_json()
     assert doc["switch"]["max_jump_nmm"] is None
     json.dumps(doc, allow_nan=False)  # raises on a NaN

@@ -41,7 +41,7 @@ def test_slow_preparation_happens_before_enable_not_between_enable_and_the_first
     assert r.stop.kind is StopKind.END, rep.abort_reason
     assert rep.faults == []  # no watchdog trip
     # the DSP's own measure: the longest gap between ENABLE / commands it saw
-    assert rep.timing["dsp_max_cmd_interval_us"] <= sc.period_us
+    assert rep.timing.dsp_max_cmd_interval_us <= sc.period_us
 
 
 def test_the_first_cycle_is_due_one_period_after_enabled_and_never_skipped():

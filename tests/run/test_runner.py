@@ -31,7 +31,7 @@ def test_every_shipped_scenario_smoke_runs(path):
     r = run_scenario(load_scenario(path), quick(duration_s=0.3))
     rep = r.report
     assert rep.shortened and not rep.aborted, rep.abort_reason
-    assert rep.timing["cycles"] == 300 or rep.stop_reason != "end of scenario"
+    assert rep.timing.cycles == 300 or rep.stop_reason != "end of scenario"
     assert rep.stop.motors_disabled is True
 
 
@@ -41,9 +41,9 @@ def test_paper_scenario_passes_and_is_deterministic():
     b = run_scenario(sc, quick()).report
     assert a.passed, [c for c in a.checks if not c.passed]
     assert a.metrics == b.metrics
-    assert a.switch["events"] == b.switch["events"]
-    assert a.switch["count"] == 1
-    assert 1.2 <= a.switch["events"][0]["t_s"] <= 1.45
+    assert a.switch.events == b.switch.events
+    assert a.switch.count == 1
+    assert 1.2 <= a.switch.events[0].t_s <= 1.45
     c = run_scenario(load_scenario(SC / "glass_plate_contact.yaml", ["seed=2"]), quick()).report
     assert c.metrics != a.metrics  # the seed reaches the sensor noise
 
@@ -89,14 +89,14 @@ def test_recording_and_report_written_and_read_back(tmp_path):
             continue
         rows[path] = rows.get(path, 0) + chunk.to_record_batch().num_rows
     for entity in SERIES:
-        assert rows.get("/" + entity) == r.report.timing["cycles"] == 500, (entity, rows)
+        assert rows.get("/" + entity) == r.report.timing.cycles == 500, (entity, rows)
     assert texts >= 2  # enable, disable at least
 
 
 def test_low_damping_plate_is_contact_loss_and_fails_unless_expected():
     path = SC / "low_damping_plate.yaml"
     rep = run_scenario(load_scenario(path), quick()).report
-    assert rep.switch["contact_lost"] and rep.passed
+    assert rep.switch.contact_lost and rep.passed
     rep = run_scenario(load_scenario(path, ["expect.switch.contact_lost=false"]), quick()).report
     assert not rep.passed
     failing = [c.name for c in rep.checks if not c.passed]
@@ -106,7 +106,7 @@ def test_low_damping_plate_is_contact_loss_and_fails_unless_expected():
 def test_watchdog_scenario_faults_and_stops_safely():
     rep = run_scenario(load_scenario(SC / "watchdog_trip.yaml"), quick()).report
     assert rep.passed, [c for c in rep.checks if not c.passed]
-    assert [f["name"] for f in rep.faults] == ["watchdog"]
+    assert [f.name for f in rep.faults] == ["watchdog"]
     assert rep.stop.dsp_state == "FAULT" and rep.stop.motors_disabled
     checks = {c.name: c for c in rep.checks}
     assert 10.0 <= checks["faults.safe_stop_ms"].value <= 12.0
@@ -291,7 +291,7 @@ def test_realtime_recording_from_the_writer_process_is_complete(tmp_path):
         if not chunk.is_static and not str(chunk.entity_path).startswith("/events"):
             p = str(chunk.entity_path)
             rows[p] = rows.get(p, 0) + chunk.to_record_batch().num_rows
-    assert all(rows.get("/" + e) == r.report.timing["cycles"] == 400 for e in SERIES), rows
+    assert all(rows.get("/" + e) == r.report.timing.cycles == 400 for e in SERIES), rows
 
 
 def test_the_trace_records_the_commands_sent_after_the_host_limit():
