@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import urllib.parse
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -60,6 +63,34 @@ def not_written(what: str | Path, exc: OSError) -> SystemExit:
     """An output that could not be written (disk full): say so; the caller raises exit 1."""
     click.echo(f"{what}: NOT WRITTEN: {exc.strerror or exc}", err=True)
     return SystemExit(EXIT_FAIL)
+
+
+@contextlib.contextmanager
+def ctrl_c_once() -> Iterator[None]:
+    """The first Ctrl-C raises ``KeyboardInterrupt`` as usual; later ones are ignored.
+
+    A command that keeps what finished (sweep, compare) summarises it and exits 130
+    after the first. A second one (pressed twice, or the terminal's group signal
+    repeated) landing in that summary or in the interpreter's exit would end it with
+    click's "Aborted!" (exit 1), an atexit traceback, or, once the interpreter has put
+    back the default handlers, a death by SIGINT. ``SIG_IGN`` is the one disposition
+    the interpreter's exit keeps; once a Ctrl-C came the process is leaving, so the old
+    handler is not put back.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread gets signals (and may set handlers)
+        return
+
+    def on_ctrl_c(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGINT, on_ctrl_c)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGINT) is on_ctrl_c:  # no Ctrl-C came
+            signal.signal(signal.SIGINT, old)
 
 
 def out_dir_ok(path: Path, option: str) -> None:

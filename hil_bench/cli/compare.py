@@ -14,6 +14,7 @@ from hil_bench.cli.common import (
     EXIT_FAIL,
     EXIT_INPUT,
     EXIT_INTERRUPTED,
+    ctrl_c_once,
     execution_options,
     in_file_ok,
     input_error,
@@ -140,6 +141,7 @@ def compare(
     A claim the emulation does not reproduce is a finding, reported plainly; the
     exit code is 0 unless a run failed to complete (1) or --strict is given.
     """
+    click.get_current_context().with_resource(ctrl_c_once())  # a 2nd Ctrl-C: still 130
     in_file_ok(scenario, "SCENARIO")
     if resume_dir is not None:
         if out_dir is not None and out_dir != resume_dir:

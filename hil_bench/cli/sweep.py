@@ -15,6 +15,7 @@ from hil_bench.cli.common import (
     EXIT_INPUT,
     EXIT_INTERRUPTED,
     BoundedFloat,
+    ctrl_c_once,
     execution_options,
     in_file_ok,
     input_error,
@@ -222,6 +223,7 @@ def sweep(
     Results are written as they finish, so an interrupted sweep (Ctrl-C, exit 130)
     keeps them. A K_e × K_fi grid also gets the stability map with the paper's bound.
     """
+    click.get_current_context().with_resource(ctrl_c_once())  # a 2nd Ctrl-C: still 130
     try:
         axes = parse_grid(grids)
     except GridError as exc:

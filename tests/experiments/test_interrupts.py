@@ -12,6 +12,7 @@ import contextlib
 import importlib
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -65,27 +66,48 @@ def ctrl_c(proc: subprocess.Popen[str]) -> None:
         os.killpg(proc.pid, signal.SIGINT)  # the terminal signals the whole foreground group
 
 
-@pytest.mark.parametrize("when", ["starting", "running"])
+def first_line(proc: subprocess.Popen[str]) -> str:
+    """The first line on stdout (the sweep's summary); the limit only bounds a hung bench."""
+    got: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: got.put(proc.stdout.readline()), daemon=True).start()
+    return got.get(timeout=300)
+
+
+@pytest.mark.parametrize("when", ["starting", "running", "summarised"])
 def test_ctrl_c_twice_in_a_sweep_spills_no_traceback(tmp_path, when):
+    """Wherever the second Ctrl-C lands, the sweep exits 130, whole, without a traceback.
+
+    ``summarised``: the second comes once the summary is printed, in the exit (where
+    it used to end the sweep with click's "Aborted!", exit 1, or kill it by SIGINT
+    once the interpreter had put back the default handlers). Under load a second
+    Ctrl-C sent right after the first lands there too (``starting``).
+    """
     out = tmp_path / "sweep"
     results = out / "results.jsonl"
     proc = sweep_in_a_session(out)
+    summary = ""
     try:
         if when == "starting":  # the file is opened just before the workers are started
             wait_for(results.exists, "the sweep to start")
             ctrl_c(proc)
             ctrl_c(proc)
-        else:  # the second once the first was handled: what finished is summarised
+        else:
             wait_for(lambda: results.exists() and results.read_text().strip() != "", "a run")
             ctrl_c(proc)
-            wait_for(lambda: (out / "sweep.json").exists() or proc.poll() is not None, "summary")
+            if when == "running":  # the second once the first was handled
+                wait_for(lambda: (out / "sweep.json").exists() or proc.poll() is not None, "json")
+            else:
+                summary = first_line(proc)
             ctrl_c(proc)
-        _, err = proc.communicate(timeout=300)
+        rest, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert "Traceback" not in err, err
+    assert "Aborted!" not in err, err
     assert proc.returncode == 130, err
+    if when == "summarised":  # what finished is summarised, as interrupted
+        assert "(INTERRUPTED)" in summary, summary + rest + err
     for line in results.read_text().splitlines():
         json.loads(line)  # what finished is kept, whole
 
