@@ -12,11 +12,13 @@ capabilities real time needs), ``lo`` up with multicast on, and a route for
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from types import FrameType
 
 ENV_FLAG = "HIL_BENCH_ISOLATED"
@@ -31,14 +33,25 @@ class IsolationError(Exception):
     """A private network namespace cannot be made here; the message says why."""
 
 
-def die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """Linux: SIGTERM this child when its parent dies (kept across exec), so no orphans."""
+def die_with_parent(parent_pid: int | None = None) -> None:  # pragma: no cover - in the child
+    """Linux: SIGTERM this child when its parent dies (kept across exec), so no orphans.
+
+    ``parent_pid`` is the parent's pid when it started this child. A parent that dies
+    before the ``prctl`` never signals; the child then finds another parent and ends at
+    once (SIGTERM to itself), so a killed runner cannot leave a child behind."""
     try:
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))  # PDEATHSIG
     except OSError:
         pass
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def child_of_this_process() -> Callable[[], None]:
+    """A ``preexec_fn`` for ``subprocess.Popen``: the child dies with this process."""
+    return functools.partial(die_with_parent, os.getpid())
 
 
 def isolated_argv(argv: list[str]) -> list[str]:
@@ -98,7 +111,7 @@ def run_isolated(argv: list[str]) -> int:
     old = {sig: signal.signal(sig, forward) for sig in FORWARDED}
     try:
         proc = subprocess.Popen(
-            isolated_argv(argv), env=env, preexec_fn=die_with_parent, process_group=0
+            isolated_argv(argv), env=env, preexec_fn=child_of_this_process(), process_group=0
         )
         child.append(proc)
         for signum in early:

@@ -623,7 +623,7 @@ def forkable() -> bool:
 
 
 def _writer_process(
-    items: Any, result: Any, path: Path | None, kwargs: dict[str, Any]
+    items: Any, result: Any, path: Path | None, kwargs: dict[str, Any], parent: int
 ) -> None:  # pragma: no cover - runs in the writer process
     """The recording's writer, in a process of its own (see ``ProcessTrace``)."""
 
@@ -632,8 +632,8 @@ def _writer_process(
     # Ctrl-C, a hang-up or a SIGTERM to the process group are the runner's to handle:
     # it stops safely, then closes this writer. They arrive blocked (see
     # ``ProcessTrace``). SIGTERM is also how this writer learns that the runner died
-    # (``die_with_parent``): then, and only then, it ends.
-    parent = os.getppid()
+    # (``die_with_parent``): then, and only then, it ends. ``parent`` is the runner's pid,
+    # passed in: a runner killed while this process was still starting is not its parent.
 
     def on_term(signum: int, frame: Any) -> None:
         if os.getppid() != parent:
@@ -643,7 +643,7 @@ def _writer_process(
     signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, on_term)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _GROUP_SIGNALS)
-    die_with_parent()
+    die_with_parent(parent)
     trace = RerunTrace(path, **kwargs)
     error: str | None = None
     while True:
@@ -732,6 +732,7 @@ class ProcessTrace:
                 self._result,
                 path,
                 {"root": root, "spawn": spawn, "connect": connect, "chunk_rows": chunk_rows},
+                os.getpid(),
             ),
             daemon=True,
         )

@@ -154,7 +154,7 @@ class ReferenceFloor:
     ) -> ReferenceFloor:
         """Start the child and wait for its ``ready``; setting ``stop`` (a signal during
         the start-up) ends the wait: the child is closed and ``FloorStopped`` raised."""
-        from hil_bench.bus.isolation import die_with_parent
+        from hil_bench.bus.isolation import child_of_this_process
 
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in close()
         self.proc = subprocess.Popen(
@@ -162,7 +162,7 @@ class ReferenceFloor:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=self._stderr,
-            preexec_fn=die_with_parent,
+            preexec_fn=child_of_this_process(),
         )
         assert self.proc.stdout is not None
         deadline = time.monotonic() + timeout_s

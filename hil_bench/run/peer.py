@@ -212,8 +212,10 @@ def _child_setup(cpu: int | None, sched: tuple[int, int] | None) -> Callable[[],
     the loop's (policy, priority), as the in-process DSP thread does: at normal priority a
     loaded machine starves the DSP and the host sees only stale answers."""
 
+    parent_pid = os.getpid()
+
     def setup() -> None:  # pragma: no cover - runs in the child before exec
-        die_with_parent()
+        die_with_parent(parent_pid)
         with contextlib.suppress(OSError):  # best effort; the host's report has its own
             if cpu is not None:
                 os.sched_setaffinity(0, {cpu})

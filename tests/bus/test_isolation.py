@@ -8,6 +8,7 @@ and exits 128 + N, or it just dies of the signal.
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -17,7 +18,13 @@ from pathlib import Path
 
 import pytest
 
-from hil_bench.bus.isolation import IsolationError, check_isolation, exit_code
+from hil_bench.bus.isolation import (
+    IsolationError,
+    check_isolation,
+    child_of_this_process,
+    die_with_parent,
+    exit_code,
+)
 
 try:
     check_isolation()
@@ -116,3 +123,30 @@ def test_ctrl_c_at_the_terminal_reaches_the_inner_run_once(tmp_path):
     assert proc.returncode == 130, err
     assert record.read_text().splitlines()[1:] == ["SIGINT"]
     assert "Traceback" not in err
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PDEATHSIG is Linux's")
+def test_a_child_whose_parent_died_before_it_was_set_up_ends_at_once():
+    """Regression: a runner killed while its child was still starting left an orphan
+    (the death signal is armed only after the fork, and a parent already gone never
+    sends it). A child that finds another parent than the one that started it ends."""
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead_pid = int(gone.stdout)  # a pid that is not this test's: the "dead" parent
+    cmd = [sys.executable, "-c", "print('ran')"]
+    orphan = subprocess.run(
+        cmd,
+        preexec_fn=functools.partial(die_with_parent, dead_pid),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert orphan.returncode == -signal.SIGTERM and orphan.stdout == ""
+    child = subprocess.run(
+        cmd, preexec_fn=child_of_this_process(), capture_output=True, text=True, timeout=120
+    )
+    assert child.returncode == 0 and child.stdout == "ran\n"
