@@ -186,7 +186,7 @@ def test_killing_the_runner_lets_the_watchdog_disable_the_motors(tmp_path):
         tmp_path,
     )
     try:
-        wait_for_cycles(tmp_path, 50, proc)  # killed at its 1st cycle, a child outlived it
+        wait_for_cycles(tmp_path, 1, proc)  # at its 1st cycle: a child still starting
         emu = emulator_pid(tmp_path)
         os.kill(parent_pid(emu), signal.SIGKILL)  # the runner started the emulator
         proc.communicate(timeout=300)
