@@ -9,7 +9,9 @@
 
     python benchmarks/bench_identify.py [--out DIR]
 
-Prints the error of every parameter and the twin's NRMSE. Offsets and the gravity
+Prints the error of every parameter, the series stiffness of plate and transmission (all the
+bus can see of the plate's stiffness), and the twin's NRMSE with the true plant (its floor)
+and with the identified one. Offsets and the gravity
 orientation are judged absolutely (their truth can be near zero): within their 95 % interval.
 """
 
@@ -98,13 +100,31 @@ def main() -> None:
             err = f"{rel * 100:+.1f} %"
         bad += not ok
         print(f"{e.key:46s} {tv:10.4g} {e.value:10.4g} {err:>8s}  {'ok' if ok else 'OUTSIDE'}")
+    ke = ident.plant_mapping().get("plate", {}).get("stiffness_nmm_per_deg")
+    if ke:
+        kt = get(td, "transmission.flexion_stiffness_nmm_per_deg")
+        kt_used = get(twin.merge_plant(base, ident.plant_mapping()).model_dump(), "transmission")
+        ks_true = 1.0 / (1.0 / get(td, "plate.stiffness_nmm_per_deg") + 1.0 / kt)
+        ks = 1.0 / (1.0 / ke + 1.0 / kt_used["flexion_stiffness_nmm_per_deg"])
+        rel = (ks - ks_true) / ks_true
+        bad += abs(rel) > 0.1
+        print(
+            f"{'series stiffness plate + transmission':46s} {ks_true:10.4g} {ks:10.4g} "
+            f"{rel * 100:+7.1f} %  {'ok' if abs(rel) <= 0.1 else 'OUTSIDE'}"
+        )
     held_out = record(truth, ("glass_plate_contact",), out / "held-out")
     pdata = read_cycles(held_out)
     plant = twin.merge_plant(base, ident.plant_mapping())
-    rep = twin.compare(pdata, twin.predict(pdata, plant))
-    print("twin on the held-out glass_plate_contact run, identified plant:")
-    for name, s in rep.signals.items():
-        print(f"  {name:18s} NRMSE {s.nrmse * 100:6.2f} %  max error {s.max_error:.4g} {s.unit}")
+    for label, p in (("the truth (the twin's floor)", truth), ("the identified plant", plant)):
+        noise = twin.recorded_noise_sd_nmm(p, pdata.period_s)
+        rep = twin.compare(pdata, twin.predict(pdata, p), noise)
+        print(f"twin on the held-out glass_plate_contact run, {label}:")
+        for name, s in rep.signals.items():
+            print(
+                f"  {name:18s} NRMSE {s.nrmse * 100:6.2f} %  "
+                f"(own range {s.nrmse_own_range * 100:6.2f} %, raw RMSE {s.rmse:.4g}, "
+                f"noise {s.noise_sd:.3g}, max error {s.max_error:.4g} {s.unit})"
+            )
     print(f"{bad} identified parameter(s) outside their bound; logs in {out}")
 
 

@@ -25,18 +25,7 @@ import can
 import numpy as np
 import numpy.typing as npt
 
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    JointTorques,
-    Receiver,
-    contract,
-)
+from hil_bench.bus import codec
 
 F64 = npt.NDArray[np.float64]
 
@@ -116,11 +105,11 @@ def _read_one(path: Path) -> tuple[list[tuple[float, int, object]], int, int]:
         raise LogDataError(
             f"{path}: not a readable CAN log ({type(exc).__name__}: {exc})"
         ) from None
-    host_ids = contract().sent_by("HOST")
-    ours = set(contract().by_id)
+    host_ids = codec.contract().sent_by("HOST")
+    ours = set(codec.contract().by_id)
     # A log may have gaps: accept any counter step, the pairing below needs only valid frames.
-    from_host = Receiver("FINGER_DSP", max_counter_gap=15)
-    from_dsp = Receiver("HOST", max_counter_gap=15)
+    from_host = codec.Receiver("FINGER_DSP", max_counter_gap=15)
+    from_dsp = codec.Receiver("HOST", max_counter_gap=15)
     out: list[tuple[float, int, object]] = []
     seen = valid = 0
     for m in messages:
@@ -129,7 +118,7 @@ def _read_one(path: Path) -> tuple[list[tuple[float, int, object]], int, int]:
         seen += 1
         is_host = m.arbitration_id in host_ids
         rx = (from_host if is_host else from_dsp).receive(m)
-        if rx.check is Check.OK and rx.frame is not None:
+        if rx.check is codec.Check.OK and rx.frame is not None:
             valid += 1
             out.append((float(m.timestamp), int(is_host), rx.frame))
     return out, seen, valid
@@ -152,7 +141,8 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
         if seen == 0:
             raise LogDataError(
                 f"{path}: no frame of this bench's CAN contract (ids "
-                f"{', '.join(hex(i) for i in sorted(contract().by_id))}): a log of another DBC?"
+                f"{', '.join(hex(i) for i in sorted(codec.contract().by_id))}): "
+                "a log of another DBC?"
             )
         if valid < MIN_VALID_SHARE * seen:
             raise LogDataError(
@@ -161,21 +151,21 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
             )
         breaks.append(len(t_l))
         enabled = False
-        pending: ActuatorCommand | None = None
+        pending: codec.ActuatorCommand | None = None
         pending_t = 0.0
-        enc: Encoders | None = None
-        trq: JointTorques | None = None
+        enc: codec.Encoders | None = None
+        trq: codec.JointTorques | None = None
         last_enc: tuple[float, float] | None = None
         unpowered = 0
         for t, is_host, frame in frames:
-            if isinstance(frame, Encoders):
+            if isinstance(frame, codec.Encoders):
                 last_enc = frame.actuator_deg
-            if isinstance(frame, DspControl):
-                if frame.request is not DspRequest.ENABLE:
+            if isinstance(frame, codec.DspControl):
+                if frame.request is not codec.DspRequest.ENABLE:
                     enabled = False
-            elif isinstance(frame, DspStatus):
-                enabled = frame.state is DspState.ENABLED
-            elif isinstance(frame, ActuatorCommand) and is_host:
+            elif isinstance(frame, codec.DspStatus):
+                enabled = frame.state is codec.DspState.ENABLED
+            elif isinstance(frame, codec.ActuatorCommand) and is_host:
                 if pending is not None and enabled:
                     unanswered += 1
                     breaks.append(len(t_l))
@@ -185,9 +175,9 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
                 else:
                     unpowered += 1
                 pending, pending_t, enc, trq = (frame if enabled else None), t, None, None
-            elif isinstance(frame, Encoders):
+            elif isinstance(frame, codec.Encoders):
                 enc = frame
-            elif isinstance(frame, JointTorques):
+            elif isinstance(frame, codec.JointTorques):
                 trq = frame
             if (
                 pending is not None

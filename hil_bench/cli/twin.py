@@ -42,7 +42,8 @@ Example:
 def twin(log: Path, scenario_file: Path, plant_file: Path | None, out_dir: Path) -> None:
     """Replay LOG's actuator commands open-loop into the emulator and compare its sensors.
 
-    Prints NRMSE and maximum error per signal (joint angles from the encoders, joint
+    Prints NRMSE (the model's error, the recorded sensor noise taken out, by the run's range
+    of that quantity) and maximum error per signal (joint angles from the encoders, joint
     torques); twin.rrd holds the recording under /recorded and the twin under /twin.
     """
     from firmware_emulator.params import PlantParamsError
@@ -59,6 +60,7 @@ def twin(log: Path, scenario_file: Path, plant_file: Path | None, out_dir: Path)
         merge_plant,
         predict,
         read_plant_file,
+        recorded_noise_sd_nmm,
     )
 
     if out_dir.exists() and not out_dir.is_dir():
@@ -78,7 +80,7 @@ def twin(log: Path, scenario_file: Path, plant_file: Path | None, out_dir: Path)
     except (LogDataError, TwinError) as exc:
         click.echo(f"cannot run the twin: {exc}", err=True)
         raise SystemExit(EXIT_INPUT) from None
-    report = compare(data, pred)
+    report = compare(data, pred, recorded_noise_sd_nmm(plant, data.period_s))
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "twin.json", report.as_dict())
     (out_dir / "twin.md").write_text(twin_md(report))

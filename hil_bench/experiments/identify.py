@@ -286,6 +286,19 @@ class _Prepared:
     t_s: F64
     rest: B  # both encoders still around this sample (outside the window ends)
     valid: B  # inside a gap-free segment, away from its ends
+    #: (n, 2) motor-side joint angles ``p = A^-1 theta_a`` (0 where no answer): the link angle
+    #: plus the transmission's deflection, which the bus cannot separate.
+    joint_deg: F64 = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.joint_deg = (transmission.A_INV @ np.nan_to_num(self.theta_a).T).T
+
+    def actuator_torque(self, i: int, offsets: tuple[float, float]) -> F64:
+        """The link torque readings without the offsets, mapped to actuator ``i`` (A^-T)."""
+        t1 = self.torque[:, 0] - offsets[0]
+        t2 = self.torque[:, 1] - offsets[1]
+        tau: F64 = transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2
+        return tau
 
 
 def _prepare(data: CycleData, delay: int) -> _Prepared:
@@ -373,7 +386,7 @@ def _sensor_chain(pp: _Prepared, ident: Identification, lsb_nmm: float) -> float
 def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float, float, float]:
     """Offsets, drift and gravity from rest windows; returns (off1, off2, amp, orient_deg)."""
     rest = pp.rest & np.isfinite(pp.torque).all(axis=1)
-    q = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T
+    q = pp.joint_deg
     # At rest in contact the flexion sensor also reads the plate: drop rest windows within
     # CONTACT_GUARD_CYCLES of a torque no gravity explains, and samples beyond that bound;
     # fit, drop outliers, fit again.
@@ -536,11 +549,7 @@ def _motor_side(
     th = pp.theta_a[:, i]
     w = _apply(d1, th)
     acc = _apply(d2, th)
-    q = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T
-    # The link torque without the sensor offsets, mapped to the actuator (A^-T).
-    t1 = pp.torque[:, 0] - offsets[0]
-    t2 = pp.torque[:, 1] - offsets[1]
-    tau = transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2
+    tau = pp.actuator_torque(i, offsets)
     load = np.abs(_apply(sm, tau))  # smoothed: a regressor must not carry the sensor's noise
     s = np.sign(w)
     # The derivatives come from the same smoothing window, so the command and the measured
@@ -554,7 +563,6 @@ def _motor_side(
     )
     if use.sum() < 500:
         return None
-    del q
     best: _MotorFit | None = None
     for vs in grid:
         e = np.exp(-((w / vs) ** 2))
@@ -597,10 +605,8 @@ def _breakaways(
     """
     th = pp.theta_a[:, i]
     ul = _lag(pp.u[:, i], lag_s, pp.dt)
-    t1 = pp.torque[:, 0] - offsets[0]
-    t2 = pp.torque[:, 1] - offsets[1]
     # The transmission torque now, not the sensor chain's lagging view of it.
-    tau = _unfilter(transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2, rho)
+    tau = _unfilter(pp.actuator_torque(i, offsets), rho)
     step = np.diff(th, prepend=th[:1])
     still = step == 0.0
     out: list[float] = []
@@ -646,7 +652,7 @@ def _link_side(
     """Joint ``j``: ``T - g(p) = J_l·LPF(p'') - (J_l/K)·T''`` over free-space motion."""
     dt = pp.dt
     _sm, _d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
-    p = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, j]
+    p = pp.joint_deg[:, j]
     acc = _apply(d2, p)
     tq = pp.torque[:, j] - offsets[j]
     if j == 1:
@@ -673,53 +679,100 @@ def _contact(
     stiffness: float,
     ident: Identification,
 ) -> None:
-    """Plate: ``T2 - g - J_l q'' = K_e (q2 - x_e) + D_e q2'`` with IV (lagged regressors)."""
-    dt = pp.dt
-    sm, d1, _ = _sg_kernels(SG_HALF, SG_ORDER, dt)
-    p = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, 1]
+    """Plate position and the series stiffness of transmission and plate, from the ramp and hold.
+
+    The bus sees the motor side ``p`` and the link torque ``T``; the link angle between the
+    transmission spring and the plate is not measured. At the slow contact speeds of the
+    identification scenario, ``T - g = K_s (p - g / K_t - x_e)`` with
+    ``1 / K_s = 1 / K_e + 1 / K_t``: the intercept is the plate position, the slope the two
+    springs in series. Only cycles with abduction still are used (sliding on the plate adds
+    tangential dynamics). In contact the torque loop closes on the sensor, so ``p`` carries past
+    sensor noise: it is instrumented with its value ``IV_LAG`` cycles back.
+    """
+    joint = pp.joint_deg
+    p = joint[:, 1]
+    # Abduction sliding on the plate adds tangential dynamics the static model does not have.
+    _sm, d1, _d2 = _sg_kernels(SG_HALF, SG_ORDER, pp.dt)
+    abduction_still = np.abs(np.nan_to_num(_apply(d1, joint[:, 0]), nan=np.inf)) < MIN_SLIDE_DEG_S
     amp, orient = grav
-    t2 = pp.torque[:, 1] - offsets[1]
-    # Undo the low-pass on a smoothed torque (the smoothing keeps its noise from exploding).
-    t2s = _apply(sm, t2)
-    alpha = 1.0 - rho
-    x_true = t2s.copy()
-    if rho > 0:
-        x_true[1:] = t2s[:-1] + (t2s[1:] - t2s[:-1]) / alpha
-    q2 = p - x_true / stiffness
-    ext = x_true - amp * np.cos(np.radians(q2 + orient))
-    v2 = _apply(d1, q2)
-    contact = pp.valid & np.isfinite(ext) & np.isfinite(v2) & (ext > CONTACT_NMM)
+    g = amp * np.cos(np.radians(p + orient))
+    ext = pp.torque[:, 1] - offsets[1] - _lowpass(g, rho)
+    # The chain's low-pass applied to the regressors, as on the motor side (not inverted).
+    xa = _lowpass(np.column_stack([p - g / stiffness, np.ones(p.size)]), rho)
+    contact = pp.valid & abduction_still & np.isfinite(ext) & (ext > CONTACT_NMM)
+    idx = np.flatnonzero(contact)
+    idx = idx[idx >= IV_LAG]
     keys = (
         ("plate.stiffness_nmm_per_deg", "N·mm/deg"),
         ("plate.damping_nmm_s_per_deg", "N·mm·s/deg"),
         ("plate.flexion_deg", "deg"),
     )
-    if contact.sum() < 300:
+    method = "contact IV, motor side: series stiffness and intercept"
+    if idx.size < 300 or np.ptp(ext[idx]) < 4 * CONTACT_NMM:
         for k, unit in keys:
-            ident.add(_missing(k, unit, "contact IV", "no contact segment in the log"))
+            ident.add(_missing(k, unit, method, "no contact ramp (rising torque) in the log"))
         return
-    idx = np.flatnonzero(contact)
-    idx = idx[idx >= IV_LAG]
-    x = np.column_stack([q2[idx], v2[idx], np.ones(idx.size)])
-    z = np.column_stack([q2[idx - IV_LAG], v2[idx - IV_LAG], np.ones(idx.size)])
-    ok = np.isfinite(z).all(axis=1)
-    beta, cov, r2, resid = _ols(x[ok], ext[idx][ok], z[ok])
-    ke, de, c = (float(v) for v in beta)
-    ident.add(_est(keys[0][0], ke, math.sqrt(cov[0, 0]), keys[0][1], "contact IV"))
-    ident.add(_est(keys[1][0], de, math.sqrt(cov[1, 1]), keys[1][1], "contact IV"))
-    xe = -c / ke if ke else math.nan
-    # Delta method with the full covariance: K_e and the intercept are strongly correlated.
-    grad = np.array([c / ke**2, 0.0, -1.0 / ke]) if ke else np.full(3, np.nan)
-    sd_xe = math.sqrt(max(float(grad @ cov @ grad), 0.0)) if ke else math.inf
-    ident.add(_est(keys[2][0], xe, sd_xe, keys[2][1], "contact IV", rel=0.05))
+    x, z = xa[idx], xa[idx - IV_LAG]
+    beta, cov, r2, resid = _ols(x, ext[idx], z)
+    ks, c = float(beta[0]), float(beta[1])
+    xe = -c / ks if ks else math.nan
+    # Delta method with the full covariance: the slope and the intercept are strongly correlated.
+    grad = np.array([c / ks**2, -1.0 / ks]) if ks else np.full(2, np.nan)
+    sd_xe = math.sqrt(max(float(grad @ cov @ grad), 0.0)) if ks else math.inf
+    ident.add(_est(keys[2][0], xe, sd_xe, keys[2][1], method, rel=0.05))
+    series = _est(
+        "plate.series_stiffness_nmm_per_deg", ks, math.sqrt(cov[0, 0]), "N·mm/deg", method
+    )
+    ident.notes.append(
+        f"series stiffness of transmission and plate in contact: {ks:.4g} N·mm/deg "
+        f"(95 % {series.ci_low:.4g} .. {series.ci_high:.4g})"
+    )
+    split = 1.0 / ks - 1.0 / stiffness if ks > 0 else -1.0
+    ident.add(
+        Estimate(
+            keys[0][0],
+            1.0 / split if split > 0 else math.nan,
+            math.nan,
+            math.nan,
+            keys[0][1],
+            method,
+            False,
+            "the bus sees the plate only in series with the transmission spring (no link-side "
+            "encoder); the plant file gets the plate stiffness that gives the measured series "
+            "stiffness with its transmission stiffness (derived)",
+        )
+    )
+    if series.identified and split > 0:
+        ident.derived.append(
+            Estimate(
+                keys[0][0],
+                1.0 / split,
+                math.nan,
+                math.nan,
+                keys[0][1],
+                f"derived: series stiffness {ks:.4g} N·mm/deg with the transmission's "
+                f"{stiffness:.4g} N·mm/deg",
+                False,
+                "not identified",
+            )
+        )
+    ident.add(
+        _missing(
+            keys[1][0],
+            keys[1][1],
+            method,
+            "contact speeds in the identification run are below 1 deg/s, so the damping's "
+            "torque is below the sensor noise; kept at its default",
+        )
+    )
     ident.fits.append(
         Fit(
             "contact (flexion external torque)",
             r2,
             float(resid.std()),
-            int(ok.sum()),
-            ext[idx][ok],
-            x[ok] @ beta,
+            int(idx.size),
+            ext[idx],
+            x @ beta,
         )
     )
 
@@ -959,7 +1012,7 @@ def _contact_mask(
     pp: _Prepared, offsets: tuple[float, float] = (0.0, 0.0), grav: tuple[float, float] = (0.0, 0.0)
 ) -> B:
     """Cycles near contact: flexion torque beyond gravity (any gravity, before it is known)."""
-    q2 = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, 1]
+    q2 = pp.joint_deg[:, 1]
     amp, orient = grav
     ext = pp.torque[:, 1] - offsets[1] - amp * np.cos(np.radians(q2 + orient))
     limit = CONTACT_NMM if amp else GRAVITY_BOUND_NMM

@@ -120,16 +120,26 @@ def twin_md(report: TwinReport) -> str:
         "# Twin: recorded commands replayed open-loop into the emulator",
         "",
         f"{report.compared} of {report.cycles} cycles compared, from "
-        f"{', '.join(f'`{s}`' for s in report.source)}. NRMSE is RMS error / recorded range.",
+        f"{', '.join(f'`{s}`' for s in report.source)}.",
         "",
-        "| signal | NRMSE | max error | RMSE | recorded range |",
-        "|---|---:|---:|---:|---:|",
+        "NRMSE = model RMSE / scale. The model RMSE is the RMS error with the recorded "
+        "sensor noise taken out (`sqrt(RMSE² − noise²)`: the twin's torques are noise-free, "
+        "the recording's are not, and the noise is no model error). The scale is the run's "
+        "largest recorded range of that quantity over both joints: a joint the run holds "
+        "still has a range of noise and creep, so its own range would make the score "
+        "arbitrary; the last column shows it anyway.",
+        "",
+        "| signal | NRMSE | max error | RMSE | noise | model RMSE | scale | own range "
+        "| model RMSE / own range |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, s in report.signals.items():
         floor = " (floored)" if s.range_floored else ""
+        u = s.unit
         out.append(
-            f"| {name} | {s.nrmse * 100:.2f} % | {s.max_error:.4g} {s.unit} | {s.rmse:.4g} {s.unit}"
-            f" | {s.range:.4g} {s.unit}{floor} |"
+            f"| {name} | {s.nrmse * 100:.2f} % | {s.max_error:.4g} {u} | {s.rmse:.4g} {u} "
+            f"| {s.noise_sd:.4g} {u} | {s.model_rmse:.4g} {u} | {s.scale:.4g} {u}{floor} "
+            f"| {s.range:.4g} {u} | {s.nrmse_own_range * 100:.2f} % |"
         )
     return "\n".join(out) + "\n"
 

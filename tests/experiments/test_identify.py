@@ -29,8 +29,11 @@ CLAIMED = (
     "sensors.delay_cycles",
     "sensors.torque_cutoff_hz",
     "sensors.torque_noise_sigma_nmm",
+    "gravity.amplitude_nmm",
     "actuator1.torque_gain",
     "actuator2.torque_gain",
+    "actuator1.rotor_inertia_nmm_s2_per_deg",
+    "actuator2.rotor_inertia_nmm_s2_per_deg",
     "actuator1.coulomb_friction_nmm",
     "actuator2.coulomb_friction_nmm",
     "actuator1.viscous_nmm_per_deg_s",
@@ -42,9 +45,18 @@ CLAIMED = (
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
 
 
+#: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
+#: would reach; the contact scenario must find it.
+PLATE_DEG = 50.0
+
+
 def _truth() -> PlantParams:
-    """The emulator's defaults with every claimed parameter moved 20-50 %."""
-    return perturbed(load_scenario(SCEN / "glass_plate_contact.yaml").plant, list(CLAIMED))
+    """The emulator's defaults with every claimed parameter moved 20-50 %, the plate to 50 deg."""
+    d = perturbed(
+        load_scenario(SCEN / "glass_plate_contact.yaml").plant, list(CLAIMED)
+    ).model_dump()
+    d["plate"]["flexion_deg"] = PLATE_DEG
+    return load_plant_params(d)
 
 
 def _with_plant(sc: Scenario, plant: PlantParams) -> Scenario:
@@ -197,6 +209,26 @@ def test_the_twin_with_the_recording_plant_matches_and_a_wrong_plant_does_not(
     for name in ("joint1_deg", "joint2_deg"):
         assert same.signals[name].nrmse < 0.005
         assert wrong.signals[name].nrmse > 5 * same.signals[name].nrmse
+
+
+def test_the_twin_scores_the_model_not_the_recorded_noise(tmp_path: Path) -> None:
+    """With the plant that made the recording, the torque error is the sensor noise alone."""
+    log, _ = _record("glass_plate_contact", tmp_path, duration_s=3.0)
+    data = read_cycles([log])
+    plant = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    pred = twin.predict(data, plant)
+    noise = twin.recorded_noise_sd_nmm(plant, data.period_s)
+    raw = twin.compare(data, pred)
+    scored = twin.compare(data, pred, noise)
+    for name in ("joint1_torque_nmm", "joint2_torque_nmm"):
+        s = scored.signals[name]
+        # the raw error is the noise: within 10 % of its standard deviation
+        assert abs(raw.signals[name].rmse - noise) < 0.1 * noise
+        assert s.model_rmse < 0.5 * noise
+        assert s.nrmse < 0.01
+    # abduction is held still: its own range is noise, the run's scale is flexion's
+    j1 = scored.signals["joint1_torque_nmm"]
+    assert j1.scale == scored.signals["joint2_torque_nmm"].range > 3 * j1.range
 
 
 # -- the commands -----------------------------------------------------------------------------
