@@ -270,6 +270,15 @@ def _est(
     return Estimate(key, value, value - half, value + half, unit, method, ok, why)
 
 
+def _add_terms(
+    ident: Identification, beta: F64, cov: F64, terms: list[tuple[int, str, str, str]]
+) -> None:
+    """Regression coefficients (index, key, unit, method) judged absolutely (offsets, drifts:
+    their truth can be zero, so no relative bound applies)."""
+    for i, key, unit, method in terms:
+        ident.add(_est(key, float(beta[i]), math.sqrt(cov[i, i]), unit, method, rel=math.inf))
+
+
 def _missing(key: str, unit: str, method: str, why: str) -> Estimate:
     return Estimate(key, math.nan, math.nan, math.nan, unit, method, False, why)
 
@@ -407,25 +416,14 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
     # Abduction carries no gravity: its sensor reads offset (+ drift) at rest.
     x1 = np.column_stack([np.ones(rest.sum()), t[rest]])
     b1, c1, _, _ = _ols(x1, pp.torque[rest, 0])
-    ident.add(
-        _est(
-            "sensors.torque_offset1_nmm",
-            b1[0],
-            math.sqrt(c1[0, 0]),
-            "N·mm",
-            "rest mean, abduction",
-            rel=math.inf,
-        )
-    )
-    ident.add(
-        _est(
-            "sensors.torque_drift1_nmm_per_s",
-            b1[1],
-            math.sqrt(c1[1, 1]),
-            "N·mm/s",
-            "rest trend, abduction",
-            rel=math.inf,
-        )
+    _add_terms(
+        ident,
+        b1,
+        c1,
+        [
+            (0, "sensors.torque_offset1_nmm", "N·mm", "rest mean, abduction"),
+            (1, "sensors.torque_drift1_nmm_per_s", "N·mm/s", "rest trend, abduction"),
+        ],
     )
     q2 = q[rest, 1]
     spread = float(np.ptp(q2))
@@ -487,25 +485,14 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
             rel=math.inf,
         )
     )
-    ident.add(
-        _est(
-            "sensors.torque_offset2_nmm",
-            b2[2],
-            math.sqrt(c2[2, 2]),
-            "N·mm",
-            "rest fit",
-            rel=math.inf,
-        )
-    )
-    ident.add(
-        _est(
-            "sensors.torque_drift2_nmm_per_s",
-            b2[3],
-            math.sqrt(c2[3, 3]),
-            "N·mm/s",
-            "rest trend, flexion",
-            rel=math.inf,
-        )
+    _add_terms(
+        ident,
+        b2,
+        c2,
+        [
+            (2, "sensors.torque_offset2_nmm", "N·mm", "rest fit"),
+            (3, "sensors.torque_drift2_nmm_per_s", "N·mm/s", "rest trend, flexion"),
+        ],
     )
     ident.fits.append(
         Fit(
@@ -649,9 +636,15 @@ def _link_side(
     grav: tuple[float, float],
     free: B,
 ) -> tuple[F64, F64, float, int] | None:
-    """Joint ``j``: ``T - g(p) = J_l·LPF(p'') - (J_l/K)·T''`` over free-space motion."""
+    """Joint ``j``: ``T - g(p) = J_l·LPF(p'') - (J_l/K)·T'' + (J_l·D/K²)·T'''`` in free space.
+
+    The link sees ``q'' = p'' - δ''`` with the deflection ``δ`` of the transmission's
+    spring-damper (``T = K δ + D δ'``), so ``δ ≈ T/K - (D/K²) T'``. The damping term matters:
+    at the 35 Hz step of the dynamics scenario ``ω D / K`` is about 0.4, and leaving it out
+    put the flexion link inertia 20 % low in ground-truth runs.
+    """
     dt = pp.dt
-    _sm, _d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
+    _sm, d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
     p = pp.joint_deg[:, j]
     acc = _apply(d2, p)
     tq = pp.torque[:, j] - offsets[j]
@@ -659,16 +652,18 @@ def _link_side(
         amp, orient = grav
         tq = tq - _lowpass(amp * np.cos(np.radians(p + orient)), rho)
     tdd = _apply(d2, pp.torque[:, j])
-    use = free & np.isfinite(acc) & np.isfinite(tdd) & np.isfinite(tq)
+    # The torque's derivatives carry the sensor noise differentiated: instrument them with the
+    # motor-side acceleration's second and third derivatives (noise-free); the acceleration
+    # is its own instrument.
+    a4 = _apply(d2, np.nan_to_num(acc))
+    x = np.column_stack([_lowpass(np.nan_to_num(acc), rho), tdd, _apply(d1, np.nan_to_num(tdd))])
+    z = np.column_stack([x[:, 0], a4, _apply(d1, np.nan_to_num(a4))])
+    use = free & np.isfinite(acc) & np.isfinite(tq) & np.isfinite(x).all(axis=1)
+    use &= np.isfinite(z).all(axis=1)
     if use.sum() < 500:
         return None
-    x = np.column_stack([_lowpass(np.nan_to_num(acc), rho), np.nan_to_num(tdd)])[use]
-    # tdd carries the sensor noise twice differentiated: instrument it with the motor-side
-    # acceleration's second derivative (noise-free) and the acceleration itself.
-    z = np.column_stack([x[:, 0], _apply(d2, np.nan_to_num(acc))[use]])
-    ok = np.isfinite(z).all(axis=1)
-    beta, cov, r2, _ = _ols(x[ok], tq[use][ok], z[ok])
-    return beta, cov, r2, int(ok.sum())
+    beta, cov, r2, _ = _ols(x[use], tq[use], z[use])
+    return beta, cov, r2, int(use.sum())
 
 
 def _contact(
@@ -761,8 +756,8 @@ def _contact(
             keys[1][0],
             keys[1][1],
             method,
-            "contact speeds in the identification run are below 1 deg/s, so the damping's "
-            "torque is below the sensor noise; kept at its default",
+            "the contact ramp moves the penetration by about 0.5 deg in 1 s, so the damping's "
+            "torque stays below the sensor noise; kept at its default",
         )
     )
     ident.fits.append(
@@ -852,8 +847,9 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         if brk.size >= MIN_BREAKAWAYS:
             med = float(np.median(brk))
             sd_med = 1.2533 * float(np.std(brk)) / math.sqrt(brk.size)
-            # Shown, not used: in ground-truth runs this estimate was off by up to 23 %,
-            # more than its interval says (the creep before the first encoder count).
+            # Shown, not identified: the creep before the first encoder count biases it low,
+            # by 2-16 % in ground-truth runs, more than its interval says. It is still a better
+            # plant-file value than the default margin above Coulomb friction (derived below).
             ident.add(
                 Estimate(
                     f"{name}.static_friction_nmm",
@@ -861,11 +857,11 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
                     med - 1.96 * sd_med,
                     med + 1.96 * sd_med,
                     "N·mm",
-                    f"median of {brk.size} breakaways",
+                    f"median of {brk.size} breakaways (onset extrapolated, load part removed)",
                     False,
-                    f"breakaway estimate {med:.3g} N·mm from {brk.size} breakaways, biased by the "
-                    "creep the 0.001 deg encoder cannot see (up to ±25 % in ground-truth runs); "
-                    "the plant file keeps the default stiction margin above Coulomb friction",
+                    f"breakaway estimate {med:.3g} N·mm from {brk.size} breakaways, biased low "
+                    "by the creep the 0.001 deg encoder cannot see (2-16 % in ground-truth "
+                    "runs); the plant file gets it as a derived value",
                 )
             )
         else:
@@ -889,7 +885,8 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
                 "deg/s",
                 "grid search",
                 False,
-                "the Stribeck velocity is only located on a grid; kept at its default",
+                "the Stribeck velocity is only located on a grid (off by 5-100 % in "
+                "ground-truth runs); kept at its default",
             )
         )
         ident.fits.append(
@@ -908,15 +905,23 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         stiction = ident.get(f"{name}.static_friction_nmm")
         if coulomb is not None and coulomb.identified and not (stiction and stiction.identified):
             margin = act.static_friction_nmm - act.coulomb_friction_nmm
+            if stiction is not None and math.isfinite(stiction.value):
+                value = max(stiction.value, coulomb.value)
+                method = "derived: the breakaway estimate (at least the Coulomb friction)"
+            else:
+                value = coulomb.value + margin
+                method = (
+                    f"derived: identified Coulomb friction + the default stiction margin "
+                    f"{margin:.3g} N·mm"
+                )
             ident.derived.append(
                 Estimate(
                     f"{name}.static_friction_nmm",
-                    coulomb.value + margin,
+                    value,
                     math.nan,
                     math.nan,
                     "N·mm",
-                    f"derived: identified Coulomb friction + the default stiction margin "
-                    f"{margin:.3g} N·mm",
+                    method,
                     False,
                     "not identified",
                 )
@@ -947,6 +952,16 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
             k_deg = jl / coef
             sd_k = k_deg * math.hypot(math.sqrt(cov[0, 0]) / jl, math.sqrt(cov[1, 1]) / coef)
             est = _est(kkey, k_deg, sd_k, "N·mm/deg", "link-side IV")
+            # Shown, never written: in ground-truth runs this estimate was off by up to 44 %
+            # with an interval that excluded the truth.
+            est.identified = False
+            est.why = (
+                f"estimate {k_deg:.4g} N·mm/deg (95 % {est.ci_low:.4g} .. {est.ci_high:.4g}) "
+                "not used: without a link-side encoder the compliance shows only through the "
+                "torque's second derivative, (J_l/K)·ω² of the inertial torque (a few per cent "
+                "below 10 Hz), so the bus pins it down only weakly (off by up to 44 % in "
+                "ground-truth runs); kept at its default"
+            )
         else:
             est = _missing(
                 kkey,

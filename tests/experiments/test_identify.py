@@ -29,7 +29,6 @@ CLAIMED = (
     "sensors.delay_cycles",
     "sensors.torque_cutoff_hz",
     "sensors.torque_noise_sigma_nmm",
-    "gravity.amplitude_nmm",
     "actuator1.torque_gain",
     "actuator2.torque_gain",
     "actuator1.rotor_inertia_nmm_s2_per_deg",
@@ -40,21 +39,25 @@ CLAIMED = (
     "actuator2.viscous_nmm_per_deg_s",
     "actuator1.load_friction_coeff",
     "actuator2.load_friction_coeff",
+    "joint.abduction_link_inertia_nmm_s2_per_deg",
+    "joint.flexion_link_inertia_nmm_s2_per_deg",
     "plate.flexion_deg",
 )
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
 
 
+#: Moved too, but only their series stiffness is claimed (the bus cannot split it).
+SERIES = ("plate.stiffness_nmm_per_deg", "transmission.flexion_stiffness_nmm_per_deg")
 #: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
 #: would reach; the contact scenario must find it.
 PLATE_DEG = 50.0
 
 
 def _truth() -> PlantParams:
-    """The emulator's defaults with every claimed parameter moved 20-50 %, the plate to 50 deg."""
-    d = perturbed(
-        load_scenario(SCEN / "glass_plate_contact.yaml").plant, list(CLAIMED)
-    ).model_dump()
+    """The emulator's defaults with every claimed (and ``SERIES``) parameter moved 20-50 %, the
+    plate to 50 deg."""
+    base = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    d = perturbed(base, [*CLAIMED, *SERIES]).model_dump()
     d["plate"]["flexion_deg"] = PLATE_DEG
     return load_plant_params(d)
 
@@ -163,13 +166,26 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     # every identified value, claimed or not, carries a finite interval around it
     for e in ident.identified():
         assert e.ci_low <= e.value <= e.ci_high
-    # stiction is shown but not claimed; the plant file stays consistent without it
+    # stiction is shown but not claimed; the plant file gets the breakaway estimate, at
+    # least the Coulomb level
     fs = ident.get("actuator1.static_friction_nmm")
     assert fs is not None and not fs.identified and "breakaway" in fs.why
+    # the transmission stiffness is shown but never written: the bus pins it down only weakly
+    k = ident.get("transmission.flexion_stiffness_nmm_per_deg")
+    assert k is not None and not k.identified and "link-side encoder" in k.why
+    # the plate's stiffness is seen only in series with the transmission: derived, and the
+    # series stiffness it gives with the plant file's transmission is the truth's
     mapping = ident.plant_mapping()
-    assert (
-        mapping["actuator1"]["static_friction_nmm"] >= mapping["actuator1"]["coulomb_friction_nmm"]
+    ke, kt = (
+        truth["plate"]["stiffness_nmm_per_deg"],
+        truth["transmission"]["flexion_stiffness_nmm_per_deg"],
     )
+    kt_file = defaults["transmission"]["flexion_stiffness_nmm_per_deg"]
+    series_true = 1.0 / (1.0 / ke + 1.0 / kt)
+    series = 1.0 / (1.0 / mapping["plate"]["stiffness_nmm_per_deg"] + 1.0 / kt_file)
+    assert abs(series - series_true) <= 0.1 * series_true, (series, series_true)
+    for a in ("actuator1", "actuator2"):
+        assert mapping[a]["static_friction_nmm"] >= mapping[a]["coulomb_friction_nmm"]
     load_plant_params(mapping)
 
 
