@@ -76,13 +76,13 @@ def main() -> None:
     truth = perturbed(base, keys)
     logs = record(truth, SCENARIOS, out / "truth")
     data = read_cycles(logs)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ident = identify(data, base)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     td = truth.model_dump()
     print(
         f"identify: {data.cycles} cycles ({data.cycles * data.period_s:.1f} s of log) "
-        f"in {wall:.2f} s"
+        f"in {wall:.2f} s wall, {cpu:.2f} s CPU"
     )
     print(f"{'parameter':46s} {'truth':>10s} {'identified':>10s} {'error':>8s}  verdict")
     bad = 0

@@ -68,6 +68,17 @@ class CycleData:
     #: command of a bench's start-up steps the plant unpowered, as on the hand).
     start_actuator_deg: list[tuple[float, float]] = field(default_factory=list)
     unpowered_steps: list[int] = field(default_factory=list)
+    #: The row each log file's rows begin at (none: one log).
+    log_starts: list[int] = field(default_factory=list)
+
+    def time_in_log_s(self) -> F64:
+        """Each row's time since its own log's first row: a run's DSP starts its clock (and the
+        sensors' drift) at its start, and the wall time between two recordings is no data."""
+        t = self.t_s.copy()
+        starts = [s for s in self.log_starts if s < self.cycles] or [0]
+        for a, b in itertools.pairwise([*starts, self.cycles]):
+            t[a:b] -= self.t_s[a]
+        return t
 
     @property
     def cycles(self) -> int:
@@ -133,6 +144,7 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
     e_l: list[tuple[float, float]] = []
     j_l: list[tuple[float, float]] = []
     breaks: list[int] = []  # row indices where a new segment must start
+    file_starts: list[int] = []  # row indices where each file's rows begin
     unanswered = 0
     # what came just before a row that starts a segment: last encoders seen, unpowered commands
     start_at: dict[int, tuple[tuple[float, float] | None, int]] = {}
@@ -150,6 +162,7 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
                 "check: a log of another DBC or of a different data-ID assignment"
             )
         breaks.append(len(t_l))
+        file_starts.append(len(t_l))
         enabled = False
         pending: codec.ActuatorCommand | None = None
         pending_t = 0.0
@@ -220,4 +233,5 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
         unanswered,
         starts,
         unpowered_steps,
+        sorted(set(file_starts)),
     )

@@ -20,10 +20,14 @@ feedback:
   which enters only the dependent variable, so ordinary least squares is
   unbiased. The sensors' low-pass is applied to the regressors (not inverted
   on the data), so no noise is amplified.
-- *Link inertia and compliance*: the same free-space data, link side.
-- *Contact stiffness and damping*: in contact the torque loop closes on the
-  torque sensor, so its noise reaches the encoders; these use instrumental
-  variables (the regressors delayed beyond the noise's correlation time).
+- *Link inertia and compliance*: the same free-space data, link side, with the
+  transmission's damper in the deflection; the compliance is shown, not written
+  (without a link-side encoder the bus pins it down only weakly).
+- *The plate*: its position, and its stiffness only in series with the
+  transmission's (the link angle between the two springs is not on the bus). In
+  contact the torque loop closes on the torque sensor, so its noise reaches the
+  encoders; this uses instrumental variables (the regressors delayed beyond the
+  noise's correlation time).
 - *The delay*: the integer number of cycles that best aligns commands and
   answers in the friction regression (a grid search).
 
@@ -270,6 +274,27 @@ def _est(
     return Estimate(key, value, value - half, value + half, unit, method, ok, why)
 
 
+def _without_insignificant_drift(
+    x: F64, y: F64, *, autocorrelated: bool
+) -> tuple[F64, F64, float, F64]:
+    """``_ols`` with the drift (the last column) left out when the data cannot tell it from 0.
+
+    Each run's sensors drift from the run's start, and the gravity holds come late in their
+    run: a drift term the rest windows do not pin down trades off against gravity and the
+    offsets. Left out, it is reported as 0 with the full fit's interval.
+    """
+    beta, cov, r2, resid = _ols(x, y, autocorrelated=autocorrelated)
+    sd = math.sqrt(max(float(cov[-1, -1]), 0.0))
+    if abs(float(beta[-1])) > 1.96 * sd:
+        return beta, cov, r2, resid
+    b, c, r2, resid = _ols(x[:, :-1], y, autocorrelated=autocorrelated)
+    k = x.shape[1]
+    full = np.zeros((k, k))
+    full[:-1, :-1] = c
+    full[-1, -1] = sd**2
+    return np.append(b, 0.0), full, r2, resid
+
+
 def _add_terms(
     ident: Identification, beta: F64, cov: F64, terms: list[tuple[int, str, str, str]]
 ) -> None:
@@ -295,6 +320,8 @@ class _Prepared:
     t_s: F64
     rest: B  # both encoders still around this sample (outside the window ends)
     valid: B  # inside a gap-free segment, away from its ends
+    #: ``(start, stop)`` of the gap-free segments (each log has at least one).
+    segments: list[tuple[int, int]] = field(default_factory=list)
     #: (n, 2) motor-side joint angles ``p = A^-1 theta_a`` (0 where no answer): the link angle
     #: plus the transmission's deflection, which the bus cannot separate.
     joint_deg: F64 = field(init=False, repr=False)
@@ -328,8 +355,23 @@ def _prepare(data: CycleData, delay: int) -> _Prepared:
     steps = np.zeros(n)
     d = np.abs(np.diff(enc, axis=0)).sum(axis=1)
     steps[1:] = np.where(np.isfinite(d), d, 1.0)
-    moving = np.convolve(steps > 0, np.ones(2 * REST_HALF_WINDOW + 1), mode="same") > 0
-    return _Prepared(data.period_s, u, enc, trq, data.t_s - data.t_s[0], valid & ~moving, valid)
+    segments = [(seg.start, seg.stop) for seg in data.segments]
+    moving = _near(steps > 0, REST_HALF_WINDOW, segments)
+    t_s = data.time_in_log_s()
+    return _Prepared(data.period_s, u, enc, trq, t_s, valid & ~moving, valid, segments)
+
+
+def _near(mask: B, half: int, segments: list[tuple[int, int]]) -> B:
+    """Cycles within ``half`` of a True in ``mask``, never across a segment's edge: what happens
+    in one log (or before a gap) says nothing about the next, whatever order the logs come in."""
+    out = np.zeros(mask.shape, dtype=bool)
+    for a, b in segments:
+        cs = np.concatenate(([0], np.cumsum(mask[a:b], dtype=np.int64)))
+        k = np.arange(b - a)
+        hi = np.minimum(k + half + 1, b - a)
+        lo = np.maximum(k - half, 0)
+        out[a:b] = cs[hi] - cs[lo] > 0
+    return out
 
 
 # -- the estimators ------------------------------------------------------------------------
@@ -400,7 +442,7 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
     # CONTACT_GUARD_CYCLES of a torque no gravity explains, and samples beyond that bound;
     # fit, drop outliers, fit again.
     beyond = np.abs(np.nan_to_num(pp.torque[:, 1], nan=0.0)) > GRAVITY_BOUND_NMM
-    near = np.convolve(beyond, np.ones(2 * CONTACT_GUARD_CYCLES + 1), mode="same") > 0
+    near = _near(beyond, CONTACT_GUARD_CYCLES, pp.segments)
     rest &= ~near
     t = pp.t_s
     if rest.sum() < MIN_REST_CYCLES:
@@ -415,7 +457,7 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
         return 0.0, 0.0, 0.0, 0.0
     # Abduction carries no gravity: its sensor reads offset (+ drift) at rest.
     x1 = np.column_stack([np.ones(rest.sum()), t[rest]])
-    b1, c1, _, _ = _ols(x1, pp.torque[rest, 0])
+    b1, c1, _, _ = _without_insignificant_drift(x1, pp.torque[rest, 0], autocorrelated=True)
     _add_terms(
         ident,
         b1,
@@ -454,11 +496,11 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
         return float(b1[0]), 0.0, 0.0, 0.0
     r2d = np.radians(qm)
     x2 = np.column_stack([np.cos(r2d), np.sin(r2d), np.ones(qm.size), time_m])
-    b2, c2, r2, resid = _ols(x2, tm, autocorrelated=False)
+    b2, c2, r2, resid = _without_insignificant_drift(x2, tm, autocorrelated=False)
     inlier = np.abs(resid) <= REST_OUTLIER_NMM
     if inlier.sum() >= 6 and not inlier.all():
         x2, tm = x2[inlier], tm[inlier]
-        b2, c2, r2, resid = _ols(x2, tm, autocorrelated=False)
+        b2, c2, r2, resid = _without_insignificant_drift(x2, tm, autocorrelated=False)
     a, b = float(b2[0]), float(b2[1])
     amp = math.hypot(a, b)
     orient = math.degrees(math.atan2(-b, a))
@@ -1032,7 +1074,7 @@ def _contact_mask(
     ext = pp.torque[:, 1] - offsets[1] - amp * np.cos(np.radians(q2 + orient))
     limit = CONTACT_NMM if amp else GRAVITY_BOUND_NMM
     near = np.nan_to_num(ext) > limit
-    return np.convolve(near, np.ones(201), mode="same") > 0
+    return _near(near, 100, pp.segments)
 
 
 #: Parameters judged absolutely against a ground truth: their truth can be near zero.

@@ -189,6 +189,30 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     load_plant_params(mapping)
 
 
+def test_the_order_of_the_logs_and_the_pauses_between_them_are_no_data(
+    truth_logs: list[Path], tmp_path: Path
+) -> None:
+    """Each run's DSP starts the sensors' drift at its own start, and one log's contact says
+    nothing about the next log's rest: the same logs recorded with other pauses between them,
+    given in another order (as a shell glob sorts them), identify the same plant."""
+    later = []
+    for k, log in enumerate(truth_logs):
+        lines = []
+        for line in log.read_text().splitlines():
+            stamp, rest = line.split(")", 1)
+            lines.append(f"({float(stamp[1:]) + 1000.0 * k:.6f}){rest}")
+        later.append(tmp_path / f"{k}.log")
+        later[-1].write_text("\n".join(lines) + "\n")
+    defaults = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    a = identify(read_cycles(truth_logs), defaults)
+    b = identify(read_cycles(later[::-1]), defaults)
+    assert [e.key for e in a.estimates] == [e.key for e in b.estimates]
+    for x, y in zip(a.estimates, b.estimates, strict=True):
+        assert x.identified == y.identified, x.key
+        # the filters' state crosses a log's edge, far outside the cycles used: 1e-4 at most
+        assert y.value == pytest.approx(x.value, rel=1e-4, abs=1e-9, nan_ok=True), x.key
+
+
 def test_a_log_without_motion_names_what_cannot_be_identified(tmp_path: Path) -> None:
     sc = load_scenario(SCEN / "identification_dynamics.yaml")
     hold = sc.model_copy(
