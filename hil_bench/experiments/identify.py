@@ -295,12 +295,14 @@ def _without_insignificant_drift(
     return np.append(b, 0.0), full, r2, resid
 
 
-def _add_terms(
-    ident: Identification, beta: F64, cov: F64, terms: list[tuple[int, str, str, str]]
+def _add_offset_drift(
+    ident: Identification, beta: F64, cov: F64, sensor: int, first: int, methods: tuple[str, str]
 ) -> None:
-    """Regression coefficients (index, key, unit, method) judged absolutely (offsets, drifts:
-    their truth can be zero, so no relative bound applies)."""
-    for i, key, unit, method in terms:
+    """Torque sensor ``sensor``'s offset (coefficient ``first``) and drift (the next), judged
+    absolutely: their truth can be zero, so no relative bound applies."""
+    keys = (f"sensors.torque_offset{sensor}_nmm", f"sensors.torque_drift{sensor}_nmm_per_s")
+    for k, (key, unit, method) in enumerate(zip(keys, ("N·mm", "N·mm/s"), methods, strict=True)):
+        i = first + k
         ident.add(_est(key, float(beta[i]), math.sqrt(cov[i, i]), unit, method, rel=math.inf))
 
 
@@ -458,15 +460,7 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
     # Abduction carries no gravity: its sensor reads offset (+ drift) at rest.
     x1 = np.column_stack([np.ones(rest.sum()), t[rest]])
     b1, c1, _, _ = _without_insignificant_drift(x1, pp.torque[rest, 0], autocorrelated=True)
-    _add_terms(
-        ident,
-        b1,
-        c1,
-        [
-            (0, "sensors.torque_offset1_nmm", "N·mm", "rest mean, abduction"),
-            (1, "sensors.torque_drift1_nmm_per_s", "N·mm/s", "rest trend, abduction"),
-        ],
-    )
+    _add_offset_drift(ident, b1, c1, 1, 0, ("rest mean, abduction", "rest trend, abduction"))
     q2 = q[rest, 1]
     spread = float(np.ptp(q2))
     levels = np.unique(np.round(q2 / 5.0)).size
@@ -527,15 +521,7 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
             rel=math.inf,
         )
     )
-    _add_terms(
-        ident,
-        b2,
-        c2,
-        [
-            (2, "sensors.torque_offset2_nmm", "N·mm", "rest fit"),
-            (3, "sensors.torque_drift2_nmm_per_s", "N·mm/s", "rest trend, flexion"),
-        ],
-    )
+    _add_offset_drift(ident, b2, c2, 2, 2, ("rest fit", "rest trend, flexion"))
     ident.fits.append(
         Fit(
             "gravity (one point per rest window, flexion)",
