@@ -20,10 +20,14 @@ feedback:
   which enters only the dependent variable, so ordinary least squares is
   unbiased. The sensors' low-pass is applied to the regressors (not inverted
   on the data), so no noise is amplified.
-- *Link inertia and compliance*: the same free-space data, link side.
-- *Contact stiffness and damping*: in contact the torque loop closes on the
-  torque sensor, so its noise reaches the encoders; these use instrumental
-  variables (the regressors delayed beyond the noise's correlation time).
+- *Link inertia and compliance*: the same free-space data, link side, with the
+  transmission's damper in the deflection; the compliance is shown, not written
+  (without a link-side encoder the bus pins it down only weakly).
+- *The plate*: its position, and its stiffness only in series with the
+  transmission's (the link angle between the two springs is not on the bus). In
+  contact the torque loop closes on the torque sensor, so its noise reaches the
+  encoders; this uses instrumental variables (the regressors delayed beyond the
+  noise's correlation time).
 - *The delay*: the integer number of cycles that best aligns commands and
   answers in the friction regression (a grid search).
 
@@ -270,6 +274,38 @@ def _est(
     return Estimate(key, value, value - half, value + half, unit, method, ok, why)
 
 
+def _without_insignificant_drift(
+    x: F64, y: F64, *, autocorrelated: bool
+) -> tuple[F64, F64, float, F64]:
+    """``_ols`` with the drift (the last column) left out when the data cannot tell it from 0.
+
+    Each run's sensors drift from the run's start, and the gravity holds come late in their
+    run: a drift term the rest windows do not pin down trades off against gravity and the
+    offsets. Left out, it is reported as 0 with the full fit's interval.
+    """
+    beta, cov, r2, resid = _ols(x, y, autocorrelated=autocorrelated)
+    sd = math.sqrt(max(float(cov[-1, -1]), 0.0))
+    if abs(float(beta[-1])) > 1.96 * sd:
+        return beta, cov, r2, resid
+    b, c, r2, resid = _ols(x[:, :-1], y, autocorrelated=autocorrelated)
+    k = x.shape[1]
+    full = np.zeros((k, k))
+    full[:-1, :-1] = c
+    full[-1, -1] = sd**2
+    return np.append(b, 0.0), full, r2, resid
+
+
+def _add_offset_drift(
+    ident: Identification, beta: F64, cov: F64, sensor: int, first: int, methods: tuple[str, str]
+) -> None:
+    """Torque sensor ``sensor``'s offset (coefficient ``first``) and drift (the next), judged
+    absolutely: their truth can be zero, so no relative bound applies."""
+    keys = (f"sensors.torque_offset{sensor}_nmm", f"sensors.torque_drift{sensor}_nmm_per_s")
+    for k, (key, unit, method) in enumerate(zip(keys, ("N·mm", "N·mm/s"), methods, strict=True)):
+        i = first + k
+        ident.add(_est(key, float(beta[i]), math.sqrt(cov[i, i]), unit, method, rel=math.inf))
+
+
 def _missing(key: str, unit: str, method: str, why: str) -> Estimate:
     return Estimate(key, math.nan, math.nan, math.nan, unit, method, False, why)
 
@@ -286,6 +322,21 @@ class _Prepared:
     t_s: F64
     rest: B  # both encoders still around this sample (outside the window ends)
     valid: B  # inside a gap-free segment, away from its ends
+    #: ``(start, stop)`` of the gap-free segments (each log has at least one).
+    segments: list[tuple[int, int]] = field(default_factory=list)
+    #: (n, 2) motor-side joint angles ``p = A^-1 theta_a`` (0 where no answer): the link angle
+    #: plus the transmission's deflection, which the bus cannot separate.
+    joint_deg: F64 = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.joint_deg = (transmission.A_INV @ np.nan_to_num(self.theta_a).T).T
+
+    def actuator_torque(self, i: int, offsets: tuple[float, float]) -> F64:
+        """The link torque readings without the offsets, mapped to actuator ``i`` (A^-T)."""
+        t1 = self.torque[:, 0] - offsets[0]
+        t2 = self.torque[:, 1] - offsets[1]
+        tau: F64 = transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2
+        return tau
 
 
 def _prepare(data: CycleData, delay: int) -> _Prepared:
@@ -306,8 +357,23 @@ def _prepare(data: CycleData, delay: int) -> _Prepared:
     steps = np.zeros(n)
     d = np.abs(np.diff(enc, axis=0)).sum(axis=1)
     steps[1:] = np.where(np.isfinite(d), d, 1.0)
-    moving = np.convolve(steps > 0, np.ones(2 * REST_HALF_WINDOW + 1), mode="same") > 0
-    return _Prepared(data.period_s, u, enc, trq, data.t_s - data.t_s[0], valid & ~moving, valid)
+    segments = [(seg.start, seg.stop) for seg in data.segments]
+    moving = _near(steps > 0, REST_HALF_WINDOW, segments)
+    t_s = data.time_in_log_s()
+    return _Prepared(data.period_s, u, enc, trq, t_s, valid & ~moving, valid, segments)
+
+
+def _near(mask: B, half: int, segments: list[tuple[int, int]]) -> B:
+    """Cycles within ``half`` of a True in ``mask``, never across a segment's edge: what happens
+    in one log (or before a gap) says nothing about the next, whatever order the logs come in."""
+    out = np.zeros(mask.shape, dtype=bool)
+    for a, b in segments:
+        cs = np.concatenate(([0], np.cumsum(mask[a:b], dtype=np.int64)))
+        k = np.arange(b - a)
+        hi = np.minimum(k + half + 1, b - a)
+        lo = np.maximum(k - half, 0)
+        out[a:b] = cs[hi] - cs[lo] > 0
+    return out
 
 
 # -- the estimators ------------------------------------------------------------------------
@@ -373,12 +439,12 @@ def _sensor_chain(pp: _Prepared, ident: Identification, lsb_nmm: float) -> float
 def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float, float, float]:
     """Offsets, drift and gravity from rest windows; returns (off1, off2, amp, orient_deg)."""
     rest = pp.rest & np.isfinite(pp.torque).all(axis=1)
-    q = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T
+    q = pp.joint_deg
     # At rest in contact the flexion sensor also reads the plate: drop rest windows within
     # CONTACT_GUARD_CYCLES of a torque no gravity explains, and samples beyond that bound;
     # fit, drop outliers, fit again.
     beyond = np.abs(np.nan_to_num(pp.torque[:, 1], nan=0.0)) > GRAVITY_BOUND_NMM
-    near = np.convolve(beyond, np.ones(2 * CONTACT_GUARD_CYCLES + 1), mode="same") > 0
+    near = _near(beyond, CONTACT_GUARD_CYCLES, pp.segments)
     rest &= ~near
     t = pp.t_s
     if rest.sum() < MIN_REST_CYCLES:
@@ -393,27 +459,8 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
         return 0.0, 0.0, 0.0, 0.0
     # Abduction carries no gravity: its sensor reads offset (+ drift) at rest.
     x1 = np.column_stack([np.ones(rest.sum()), t[rest]])
-    b1, c1, _, _ = _ols(x1, pp.torque[rest, 0])
-    ident.add(
-        _est(
-            "sensors.torque_offset1_nmm",
-            b1[0],
-            math.sqrt(c1[0, 0]),
-            "N·mm",
-            "rest mean, abduction",
-            rel=math.inf,
-        )
-    )
-    ident.add(
-        _est(
-            "sensors.torque_drift1_nmm_per_s",
-            b1[1],
-            math.sqrt(c1[1, 1]),
-            "N·mm/s",
-            "rest trend, abduction",
-            rel=math.inf,
-        )
-    )
+    b1, c1, _, _ = _without_insignificant_drift(x1, pp.torque[rest, 0], autocorrelated=True)
+    _add_offset_drift(ident, b1, c1, 1, 0, ("rest mean, abduction", "rest trend, abduction"))
     q2 = q[rest, 1]
     spread = float(np.ptp(q2))
     levels = np.unique(np.round(q2 / 5.0)).size
@@ -443,11 +490,11 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
         return float(b1[0]), 0.0, 0.0, 0.0
     r2d = np.radians(qm)
     x2 = np.column_stack([np.cos(r2d), np.sin(r2d), np.ones(qm.size), time_m])
-    b2, c2, r2, resid = _ols(x2, tm, autocorrelated=False)
+    b2, c2, r2, resid = _without_insignificant_drift(x2, tm, autocorrelated=False)
     inlier = np.abs(resid) <= REST_OUTLIER_NMM
     if inlier.sum() >= 6 and not inlier.all():
         x2, tm = x2[inlier], tm[inlier]
-        b2, c2, r2, resid = _ols(x2, tm, autocorrelated=False)
+        b2, c2, r2, resid = _without_insignificant_drift(x2, tm, autocorrelated=False)
     a, b = float(b2[0]), float(b2[1])
     amp = math.hypot(a, b)
     orient = math.degrees(math.atan2(-b, a))
@@ -474,26 +521,7 @@ def _gravity_offsets(pp: _Prepared, ident: Identification) -> tuple[float, float
             rel=math.inf,
         )
     )
-    ident.add(
-        _est(
-            "sensors.torque_offset2_nmm",
-            b2[2],
-            math.sqrt(c2[2, 2]),
-            "N·mm",
-            "rest fit",
-            rel=math.inf,
-        )
-    )
-    ident.add(
-        _est(
-            "sensors.torque_drift2_nmm_per_s",
-            b2[3],
-            math.sqrt(c2[3, 3]),
-            "N·mm/s",
-            "rest trend, flexion",
-            rel=math.inf,
-        )
-    )
+    _add_offset_drift(ident, b2, c2, 2, 2, ("rest fit", "rest trend, flexion"))
     ident.fits.append(
         Fit(
             "gravity (one point per rest window, flexion)",
@@ -536,11 +564,7 @@ def _motor_side(
     th = pp.theta_a[:, i]
     w = _apply(d1, th)
     acc = _apply(d2, th)
-    q = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T
-    # The link torque without the sensor offsets, mapped to the actuator (A^-T).
-    t1 = pp.torque[:, 0] - offsets[0]
-    t2 = pp.torque[:, 1] - offsets[1]
-    tau = transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2
+    tau = pp.actuator_torque(i, offsets)
     load = np.abs(_apply(sm, tau))  # smoothed: a regressor must not carry the sensor's noise
     s = np.sign(w)
     # The derivatives come from the same smoothing window, so the command and the measured
@@ -554,7 +578,6 @@ def _motor_side(
     )
     if use.sum() < 500:
         return None
-    del q
     best: _MotorFit | None = None
     for vs in grid:
         e = np.exp(-((w / vs) ** 2))
@@ -597,10 +620,8 @@ def _breakaways(
     """
     th = pp.theta_a[:, i]
     ul = _lag(pp.u[:, i], lag_s, pp.dt)
-    t1 = pp.torque[:, 0] - offsets[0]
-    t2 = pp.torque[:, 1] - offsets[1]
     # The transmission torque now, not the sensor chain's lagging view of it.
-    tau = _unfilter(transmission.A_INV_T[i, 0] * t1 + transmission.A_INV_T[i, 1] * t2, rho)
+    tau = _unfilter(pp.actuator_torque(i, offsets), rho)
     step = np.diff(th, prepend=th[:1])
     still = step == 0.0
     out: list[float] = []
@@ -643,26 +664,34 @@ def _link_side(
     grav: tuple[float, float],
     free: B,
 ) -> tuple[F64, F64, float, int] | None:
-    """Joint ``j``: ``T - g(p) = J_l·LPF(p'') - (J_l/K)·T''`` over free-space motion."""
+    """Joint ``j``: ``T - g(p) = J_l·LPF(p'') - (J_l/K)·T'' + (J_l·D/K²)·T'''`` in free space.
+
+    The link sees ``q'' = p'' - δ''`` with the deflection ``δ`` of the transmission's
+    spring-damper (``T = K δ + D δ'``), so ``δ ≈ T/K - (D/K²) T'``. The damping term matters:
+    at the 35 Hz step of the dynamics scenario ``ω D / K`` is about 0.4, and leaving it out
+    put the flexion link inertia 20 % low in ground-truth runs.
+    """
     dt = pp.dt
-    _sm, _d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
-    p = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, j]
+    _sm, d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
+    p = pp.joint_deg[:, j]
     acc = _apply(d2, p)
     tq = pp.torque[:, j] - offsets[j]
     if j == 1:
         amp, orient = grav
         tq = tq - _lowpass(amp * np.cos(np.radians(p + orient)), rho)
     tdd = _apply(d2, pp.torque[:, j])
-    use = free & np.isfinite(acc) & np.isfinite(tdd) & np.isfinite(tq)
+    # The torque's derivatives carry the sensor noise differentiated: instrument them with the
+    # motor-side acceleration's second and third derivatives (noise-free); the acceleration
+    # is its own instrument.
+    a4 = _apply(d2, np.nan_to_num(acc))
+    x = np.column_stack([_lowpass(np.nan_to_num(acc), rho), tdd, _apply(d1, np.nan_to_num(tdd))])
+    z = np.column_stack([x[:, 0], a4, _apply(d1, np.nan_to_num(a4))])
+    use = free & np.isfinite(acc) & np.isfinite(tq) & np.isfinite(x).all(axis=1)
+    use &= np.isfinite(z).all(axis=1)
     if use.sum() < 500:
         return None
-    x = np.column_stack([_lowpass(np.nan_to_num(acc), rho), np.nan_to_num(tdd)])[use]
-    # tdd carries the sensor noise twice differentiated: instrument it with the motor-side
-    # acceleration's second derivative (noise-free) and the acceleration itself.
-    z = np.column_stack([x[:, 0], _apply(d2, np.nan_to_num(acc))[use]])
-    ok = np.isfinite(z).all(axis=1)
-    beta, cov, r2, _ = _ols(x[ok], tq[use][ok], z[ok])
-    return beta, cov, r2, int(ok.sum())
+    beta, cov, r2, _ = _ols(x[use], tq[use], z[use])
+    return beta, cov, r2, int(use.sum())
 
 
 def _contact(
@@ -673,53 +702,100 @@ def _contact(
     stiffness: float,
     ident: Identification,
 ) -> None:
-    """Plate: ``T2 - g - J_l q'' = K_e (q2 - x_e) + D_e q2'`` with IV (lagged regressors)."""
-    dt = pp.dt
-    sm, d1, _ = _sg_kernels(SG_HALF, SG_ORDER, dt)
-    p = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, 1]
+    """Plate position and the series stiffness of transmission and plate, from the ramp and hold.
+
+    The bus sees the motor side ``p`` and the link torque ``T``; the link angle between the
+    transmission spring and the plate is not measured. At the slow contact speeds of the
+    identification scenario, ``T - g = K_s (p - g / K_t - x_e)`` with
+    ``1 / K_s = 1 / K_e + 1 / K_t``: the intercept is the plate position, the slope the two
+    springs in series. Only cycles with abduction still are used (sliding on the plate adds
+    tangential dynamics). In contact the torque loop closes on the sensor, so ``p`` carries past
+    sensor noise: it is instrumented with its value ``IV_LAG`` cycles back.
+    """
+    joint = pp.joint_deg
+    p = joint[:, 1]
+    # Abduction sliding on the plate adds tangential dynamics the static model does not have.
+    _sm, d1, _d2 = _sg_kernels(SG_HALF, SG_ORDER, pp.dt)
+    abduction_still = np.abs(np.nan_to_num(_apply(d1, joint[:, 0]), nan=np.inf)) < MIN_SLIDE_DEG_S
     amp, orient = grav
-    t2 = pp.torque[:, 1] - offsets[1]
-    # Undo the low-pass on a smoothed torque (the smoothing keeps its noise from exploding).
-    t2s = _apply(sm, t2)
-    alpha = 1.0 - rho
-    x_true = t2s.copy()
-    if rho > 0:
-        x_true[1:] = t2s[:-1] + (t2s[1:] - t2s[:-1]) / alpha
-    q2 = p - x_true / stiffness
-    ext = x_true - amp * np.cos(np.radians(q2 + orient))
-    v2 = _apply(d1, q2)
-    contact = pp.valid & np.isfinite(ext) & np.isfinite(v2) & (ext > CONTACT_NMM)
+    g = amp * np.cos(np.radians(p + orient))
+    ext = pp.torque[:, 1] - offsets[1] - _lowpass(g, rho)
+    # The chain's low-pass applied to the regressors, as on the motor side (not inverted).
+    xa = _lowpass(np.column_stack([p - g / stiffness, np.ones(p.size)]), rho)
+    contact = pp.valid & abduction_still & np.isfinite(ext) & (ext > CONTACT_NMM)
+    idx = np.flatnonzero(contact)
+    idx = idx[idx >= IV_LAG]
     keys = (
         ("plate.stiffness_nmm_per_deg", "N·mm/deg"),
         ("plate.damping_nmm_s_per_deg", "N·mm·s/deg"),
         ("plate.flexion_deg", "deg"),
     )
-    if contact.sum() < 300:
+    method = "contact IV, motor side: series stiffness and intercept"
+    if idx.size < 300 or np.ptp(ext[idx]) < 4 * CONTACT_NMM:
         for k, unit in keys:
-            ident.add(_missing(k, unit, "contact IV", "no contact segment in the log"))
+            ident.add(_missing(k, unit, method, "no contact ramp (rising torque) in the log"))
         return
-    idx = np.flatnonzero(contact)
-    idx = idx[idx >= IV_LAG]
-    x = np.column_stack([q2[idx], v2[idx], np.ones(idx.size)])
-    z = np.column_stack([q2[idx - IV_LAG], v2[idx - IV_LAG], np.ones(idx.size)])
-    ok = np.isfinite(z).all(axis=1)
-    beta, cov, r2, resid = _ols(x[ok], ext[idx][ok], z[ok])
-    ke, de, c = (float(v) for v in beta)
-    ident.add(_est(keys[0][0], ke, math.sqrt(cov[0, 0]), keys[0][1], "contact IV"))
-    ident.add(_est(keys[1][0], de, math.sqrt(cov[1, 1]), keys[1][1], "contact IV"))
-    xe = -c / ke if ke else math.nan
-    # Delta method with the full covariance: K_e and the intercept are strongly correlated.
-    grad = np.array([c / ke**2, 0.0, -1.0 / ke]) if ke else np.full(3, np.nan)
-    sd_xe = math.sqrt(max(float(grad @ cov @ grad), 0.0)) if ke else math.inf
-    ident.add(_est(keys[2][0], xe, sd_xe, keys[2][1], "contact IV", rel=0.05))
+    x, z = xa[idx], xa[idx - IV_LAG]
+    beta, cov, r2, resid = _ols(x, ext[idx], z)
+    ks, c = float(beta[0]), float(beta[1])
+    xe = -c / ks if ks else math.nan
+    # Delta method with the full covariance: the slope and the intercept are strongly correlated.
+    grad = np.array([c / ks**2, -1.0 / ks]) if ks else np.full(2, np.nan)
+    sd_xe = math.sqrt(max(float(grad @ cov @ grad), 0.0)) if ks else math.inf
+    ident.add(_est(keys[2][0], xe, sd_xe, keys[2][1], method, rel=0.05))
+    series = _est(
+        "plate.series_stiffness_nmm_per_deg", ks, math.sqrt(cov[0, 0]), "N·mm/deg", method
+    )
+    ident.notes.append(
+        f"series stiffness of transmission and plate in contact: {ks:.4g} N·mm/deg "
+        f"(95 % {series.ci_low:.4g} .. {series.ci_high:.4g})"
+    )
+    split = 1.0 / ks - 1.0 / stiffness if ks > 0 else -1.0
+    ident.add(
+        Estimate(
+            keys[0][0],
+            1.0 / split if split > 0 else math.nan,
+            math.nan,
+            math.nan,
+            keys[0][1],
+            method,
+            False,
+            "the bus sees the plate only in series with the transmission spring (no link-side "
+            "encoder); the plant file gets the plate stiffness that gives the measured series "
+            "stiffness with its transmission stiffness (derived)",
+        )
+    )
+    if series.identified and split > 0:
+        ident.derived.append(
+            Estimate(
+                keys[0][0],
+                1.0 / split,
+                math.nan,
+                math.nan,
+                keys[0][1],
+                f"derived: series stiffness {ks:.4g} N·mm/deg with the transmission's "
+                f"{stiffness:.4g} N·mm/deg",
+                False,
+                "not identified",
+            )
+        )
+    ident.add(
+        _missing(
+            keys[1][0],
+            keys[1][1],
+            method,
+            "the contact ramp moves the penetration by about 0.5 deg in 1 s, so the damping's "
+            "torque stays below the sensor noise; kept at its default",
+        )
+    )
     ident.fits.append(
         Fit(
             "contact (flexion external torque)",
             r2,
             float(resid.std()),
-            int(ok.sum()),
-            ext[idx][ok],
-            x[ok] @ beta,
+            int(idx.size),
+            ext[idx],
+            x @ beta,
         )
     )
 
@@ -799,8 +875,9 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         if brk.size >= MIN_BREAKAWAYS:
             med = float(np.median(brk))
             sd_med = 1.2533 * float(np.std(brk)) / math.sqrt(brk.size)
-            # Shown, not used: in ground-truth runs this estimate was off by up to 23 %,
-            # more than its interval says (the creep before the first encoder count).
+            # Shown, not identified: the creep before the first encoder count biases it low,
+            # by 2-16 % in ground-truth runs, more than its interval says. It is still a better
+            # plant-file value than the default margin above Coulomb friction (derived below).
             ident.add(
                 Estimate(
                     f"{name}.static_friction_nmm",
@@ -808,11 +885,11 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
                     med - 1.96 * sd_med,
                     med + 1.96 * sd_med,
                     "N·mm",
-                    f"median of {brk.size} breakaways",
+                    f"median of {brk.size} breakaways (onset extrapolated, load part removed)",
                     False,
-                    f"breakaway estimate {med:.3g} N·mm from {brk.size} breakaways, biased by the "
-                    "creep the 0.001 deg encoder cannot see (up to ±25 % in ground-truth runs); "
-                    "the plant file keeps the default stiction margin above Coulomb friction",
+                    f"breakaway estimate {med:.3g} N·mm from {brk.size} breakaways, biased low "
+                    "by the creep the 0.001 deg encoder cannot see (2-16 % in ground-truth "
+                    "runs); the plant file gets it as a derived value",
                 )
             )
         else:
@@ -836,7 +913,8 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
                 "deg/s",
                 "grid search",
                 False,
-                "the Stribeck velocity is only located on a grid; kept at its default",
+                "the Stribeck velocity is only located on a grid (off by 5-100 % in "
+                "ground-truth runs); kept at its default",
             )
         )
         ident.fits.append(
@@ -855,15 +933,23 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         stiction = ident.get(f"{name}.static_friction_nmm")
         if coulomb is not None and coulomb.identified and not (stiction and stiction.identified):
             margin = act.static_friction_nmm - act.coulomb_friction_nmm
+            if stiction is not None and math.isfinite(stiction.value):
+                value = max(stiction.value, coulomb.value)
+                method = "derived: the breakaway estimate (at least the Coulomb friction)"
+            else:
+                value = coulomb.value + margin
+                method = (
+                    f"derived: identified Coulomb friction + the default stiction margin "
+                    f"{margin:.3g} N·mm"
+                )
             ident.derived.append(
                 Estimate(
                     f"{name}.static_friction_nmm",
-                    coulomb.value + margin,
+                    value,
                     math.nan,
                     math.nan,
                     "N·mm",
-                    f"derived: identified Coulomb friction + the default stiction margin "
-                    f"{margin:.3g} N·mm",
+                    method,
                     False,
                     "not identified",
                 )
@@ -894,6 +980,16 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
             k_deg = jl / coef
             sd_k = k_deg * math.hypot(math.sqrt(cov[0, 0]) / jl, math.sqrt(cov[1, 1]) / coef)
             est = _est(kkey, k_deg, sd_k, "N·mm/deg", "link-side IV")
+            # Shown, never written: in ground-truth runs this estimate was off by up to 44 %
+            # with an interval that excluded the truth.
+            est.identified = False
+            est.why = (
+                f"estimate {k_deg:.4g} N·mm/deg (95 % {est.ci_low:.4g} .. {est.ci_high:.4g}) "
+                "not used: without a link-side encoder the compliance shows only through the "
+                "torque's second derivative, (J_l/K)·ω² of the inertial torque (a few per cent "
+                "below 10 Hz), so the bus pins it down only weakly (off by up to 44 % in "
+                "ground-truth runs); kept at its default"
+            )
         else:
             est = _missing(
                 kkey,
@@ -959,12 +1055,12 @@ def _contact_mask(
     pp: _Prepared, offsets: tuple[float, float] = (0.0, 0.0), grav: tuple[float, float] = (0.0, 0.0)
 ) -> B:
     """Cycles near contact: flexion torque beyond gravity (any gravity, before it is known)."""
-    q2 = (transmission.A_INV @ np.nan_to_num(pp.theta_a).T).T[:, 1]
+    q2 = pp.joint_deg[:, 1]
     amp, orient = grav
     ext = pp.torque[:, 1] - offsets[1] - amp * np.cos(np.radians(q2 + orient))
     limit = CONTACT_NMM if amp else GRAVITY_BOUND_NMM
     near = np.nan_to_num(ext) > limit
-    return np.convolve(near, np.ones(201), mode="same") > 0
+    return _near(near, 100, pp.segments)
 
 
 #: Parameters judged absolutely against a ground truth: their truth can be near zero.

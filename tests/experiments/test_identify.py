@@ -31,20 +31,35 @@ CLAIMED = (
     "sensors.torque_noise_sigma_nmm",
     "actuator1.torque_gain",
     "actuator2.torque_gain",
+    "actuator1.rotor_inertia_nmm_s2_per_deg",
+    "actuator2.rotor_inertia_nmm_s2_per_deg",
     "actuator1.coulomb_friction_nmm",
     "actuator2.coulomb_friction_nmm",
     "actuator1.viscous_nmm_per_deg_s",
     "actuator2.viscous_nmm_per_deg_s",
     "actuator1.load_friction_coeff",
     "actuator2.load_friction_coeff",
+    "joint.abduction_link_inertia_nmm_s2_per_deg",
+    "joint.flexion_link_inertia_nmm_s2_per_deg",
     "plate.flexion_deg",
 )
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
 
 
+#: Moved too, but only their series stiffness is claimed (the bus cannot split it).
+SERIES = ("plate.stiffness_nmm_per_deg", "transmission.flexion_stiffness_nmm_per_deg")
+#: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
+#: would reach; the contact scenario must find it.
+PLATE_DEG = 50.0
+
+
 def _truth() -> PlantParams:
-    """The emulator's defaults with every claimed parameter moved 20-50 %."""
-    return perturbed(load_scenario(SCEN / "glass_plate_contact.yaml").plant, list(CLAIMED))
+    """The emulator's defaults with every claimed (and ``SERIES``) parameter moved 20-50 %, the
+    plate to 50 deg."""
+    base = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    d = perturbed(base, [*CLAIMED, *SERIES]).model_dump()
+    d["plate"]["flexion_deg"] = PLATE_DEG
+    return load_plant_params(d)
 
 
 def _with_plant(sc: Scenario, plant: PlantParams) -> Scenario:
@@ -151,14 +166,51 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     # every identified value, claimed or not, carries a finite interval around it
     for e in ident.identified():
         assert e.ci_low <= e.value <= e.ci_high
-    # stiction is shown but not claimed; the plant file stays consistent without it
+    # stiction is shown but not claimed; the plant file gets the breakaway estimate, at
+    # least the Coulomb level
     fs = ident.get("actuator1.static_friction_nmm")
     assert fs is not None and not fs.identified and "breakaway" in fs.why
+    # the transmission stiffness is shown but never written: the bus pins it down only weakly
+    k = ident.get("transmission.flexion_stiffness_nmm_per_deg")
+    assert k is not None and not k.identified and "link-side encoder" in k.why
+    # the plate's stiffness is seen only in series with the transmission: derived, and the
+    # series stiffness it gives with the plant file's transmission is the truth's
     mapping = ident.plant_mapping()
-    assert (
-        mapping["actuator1"]["static_friction_nmm"] >= mapping["actuator1"]["coulomb_friction_nmm"]
+    ke, kt = (
+        truth["plate"]["stiffness_nmm_per_deg"],
+        truth["transmission"]["flexion_stiffness_nmm_per_deg"],
     )
+    kt_file = defaults["transmission"]["flexion_stiffness_nmm_per_deg"]
+    series_true = 1.0 / (1.0 / ke + 1.0 / kt)
+    series = 1.0 / (1.0 / mapping["plate"]["stiffness_nmm_per_deg"] + 1.0 / kt_file)
+    assert abs(series - series_true) <= 0.1 * series_true, (series, series_true)
+    for a in ("actuator1", "actuator2"):
+        assert mapping[a]["static_friction_nmm"] >= mapping[a]["coulomb_friction_nmm"]
     load_plant_params(mapping)
+
+
+def test_the_order_of_the_logs_and_the_pauses_between_them_are_no_data(
+    truth_logs: list[Path], tmp_path: Path
+) -> None:
+    """Each run's DSP starts the sensors' drift at its own start, and one log's contact says
+    nothing about the next log's rest: the same logs recorded with other pauses between them,
+    given in another order (as a shell glob sorts them), identify the same plant."""
+    later = []
+    for k, log in enumerate(truth_logs):
+        lines = []
+        for line in log.read_text().splitlines():
+            stamp, rest = line.split(")", 1)
+            lines.append(f"({float(stamp[1:]) + 1000.0 * k:.6f}){rest}")
+        later.append(tmp_path / f"{k}.log")
+        later[-1].write_text("\n".join(lines) + "\n")
+    defaults = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    a = identify(read_cycles(truth_logs), defaults)
+    b = identify(read_cycles(later[::-1]), defaults)
+    assert [e.key for e in a.estimates] == [e.key for e in b.estimates]
+    for x, y in zip(a.estimates, b.estimates, strict=True):
+        assert x.identified == y.identified, x.key
+        # the filters' state crosses a log's edge, far outside the cycles used: 1e-4 at most
+        assert y.value == pytest.approx(x.value, rel=1e-4, abs=1e-9, nan_ok=True), x.key
 
 
 def test_a_log_without_motion_names_what_cannot_be_identified(tmp_path: Path) -> None:
@@ -197,6 +249,26 @@ def test_the_twin_with_the_recording_plant_matches_and_a_wrong_plant_does_not(
     for name in ("joint1_deg", "joint2_deg"):
         assert same.signals[name].nrmse < 0.005
         assert wrong.signals[name].nrmse > 5 * same.signals[name].nrmse
+
+
+def test_the_twin_scores_the_model_not_the_recorded_noise(tmp_path: Path) -> None:
+    """With the plant that made the recording, the torque error is the sensor noise alone."""
+    log, _ = _record("glass_plate_contact", tmp_path, duration_s=3.0)
+    data = read_cycles([log])
+    plant = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    pred = twin.predict(data, plant)
+    noise = twin.recorded_noise_sd_nmm(plant, data.period_s)
+    raw = twin.compare(data, pred)
+    scored = twin.compare(data, pred, noise)
+    for name in ("joint1_torque_nmm", "joint2_torque_nmm"):
+        s = scored.signals[name]
+        # the raw error is the noise: within 10 % of its standard deviation
+        assert abs(raw.signals[name].rmse - noise) < 0.1 * noise
+        assert s.model_rmse < 0.5 * noise
+        assert s.nrmse < 0.01
+    # abduction is held still: its own range is noise, the run's scale is flexion's
+    j1 = scored.signals["joint1_torque_nmm"]
+    assert j1.scale == scored.signals["joint2_torque_nmm"].range > 3 * j1.range
 
 
 # -- the commands -----------------------------------------------------------------------------
