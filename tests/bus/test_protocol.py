@@ -8,6 +8,7 @@ import can
 import cantools
 import numpy as np
 import pytest
+from budgets import examples
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -103,15 +104,19 @@ def test_out_of_range_is_clamped_and_counted():
     assert s.clamped == 2
 
 
-@settings(max_examples=300)
-@given(torque, torque, st.data())
-def test_one_bit_flip_is_rejected(t1, t2, data):
-    msg = Sender("HOST").encode(ActuatorCommand((t1, t2)))
-    bit = data.draw(st.integers(0, 8 * len(msg.data) - 1))
-    payload = bytearray(msg.data)
-    payload[bit // 8] ^= 1 << (bit % 8)
-    bad = can.Message(arbitration_id=msg.arbitration_id, data=payload, is_extended_id=False)
-    assert Receiver("FINGER_DSP").receive(bad).check is not Check.OK
+@examples(300)
+def test_one_bit_flip_is_rejected(max_examples: int) -> None:
+    @settings(max_examples=max_examples)
+    @given(torque, torque, st.data())
+    def check(t1, t2, data) -> None:
+        msg = Sender("HOST").encode(ActuatorCommand((t1, t2)))
+        bit = data.draw(st.integers(0, 8 * len(msg.data) - 1))
+        payload = bytearray(msg.data)
+        payload[bit // 8] ^= 1 << (bit % 8)
+        bad = can.Message(arbitration_id=msg.arbitration_id, data=payload, is_extended_id=False)
+        assert Receiver("FINGER_DSP").receive(bad).check is not Check.OK
+
+    check()
 
 
 def test_counters_advance_and_repeats_and_skips_are_rejected():
@@ -163,14 +168,18 @@ def test_forced_counter_with_valid_crc_is_a_repeat():
     assert r.receive(stale).check is Check.REPEATED_COUNTER
 
 
-@settings(max_examples=400)
-@given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
-def test_random_frames_never_raise(arb_id, payload):
-    rx = Receiver("FINGER_DSP").receive(
-        can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
-    )
-    assert rx.check in Check
-    assert (rx.frame is not None) == (rx.check is Check.OK)
+@examples(400)
+def test_random_frames_never_raise(max_examples: int) -> None:
+    @settings(max_examples=max_examples)
+    @given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
+    def check(arb_id, payload) -> None:
+        rx = Receiver("FINGER_DSP").receive(
+            can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
+        )
+        assert rx.check in Check
+        assert (rx.frame is not None) == (rx.check is Check.OK)
+
+    check()
 
 
 @pytest.mark.parametrize("node", ["HOST", "FINGER_DSP"])
@@ -250,42 +259,54 @@ def test_the_codec_generates_no_code():
 
 
 @pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
-@settings(max_examples=300, deadline=None)  # a busy machine must not fail it
-@given(data=st.data(), counter=counter)
-def test_fast_pack_gives_cantools_strict_bytes(frame_type, data, counter):
+@examples(300)
+def test_fast_pack_gives_cantools_strict_bytes(frame_type, max_examples: int) -> None:
     """Frames built from in-range signal values pack to cantools' strict bytes."""
-    c = contract()
-    message = c.by_name[frame_type.MESSAGE]
-    spec = SPEC_BY_TYPE[frame_type]
-    values = {n: data.draw(_in_range(message.get_signal_by_name(n)), label=n) for n in spec.signals}
-    frame = frame_from_values(spec, values, counter)
-    sender = Sender(SENDER_OF[frame_type])
-    raw = c.codecs[frame_type].pack(frame, counter, sender)
-    fast = _with_crc(c, message.frame_id, raw.to_bytes(message.length, "little"))
-    signals = values | {"E2E_CRC": 0, "E2E_Counter": counter}
-    ref = _with_crc(c, message.frame_id, message.encode(signals, strict=True))
-    assert fast == ref
-    assert sender.clamped == 0  # in range: nothing to clamp
+
+    @settings(max_examples=max_examples, deadline=None)  # a busy machine must not fail it
+    @given(data=st.data(), counter=counter)
+    def check(data, counter) -> None:
+        c = contract()
+        message = c.by_name[frame_type.MESSAGE]
+        spec = SPEC_BY_TYPE[frame_type]
+        values = {
+            n: data.draw(_in_range(message.get_signal_by_name(n)), label=n) for n in spec.signals
+        }
+        frame = frame_from_values(spec, values, counter)
+        sender = Sender(SENDER_OF[frame_type])
+        raw = c.codecs[frame_type].pack(frame, counter, sender)
+        fast = _with_crc(c, message.frame_id, raw.to_bytes(message.length, "little"))
+        signals = values | {"E2E_CRC": 0, "E2E_Counter": counter}
+        ref = _with_crc(c, message.frame_id, message.encode(signals, strict=True))
+        assert fast == ref
+        assert sender.clamped == 0  # in range: nothing to clamp
+
+    check()
 
 
 @pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
-@settings(max_examples=300, deadline=None)  # a busy machine must not fail it
-@given(data=st.data())
-def test_fast_unpack_gives_the_oracles_frame(frame_type, data):
+@examples(300)
+def test_fast_unpack_gives_the_oracles_frame(frame_type, max_examples: int) -> None:
     """Random payloads decode to the oracle's frame, types included, or fail alike."""
-    c = contract()
-    message = c.by_name[frame_type.MESSAGE]
-    payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
-    x, n = int.from_bytes(payload, "little"), payload[1] & 0xF
-    try:
-        ref = c.oracle.frame(frame_type, payload, n)
-    except ValueError:
-        with pytest.raises(ValueError):
-            c.codecs[frame_type].unpack(x, n)
-        return
-    fast = c.codecs[frame_type].unpack(x, n)
-    assert fast == ref
-    assert repr(fast) == repr(ref)
+
+    @settings(max_examples=max_examples, deadline=None)  # a busy machine must not fail it
+    @given(data=st.data())
+    def check(data) -> None:
+        c = contract()
+        message = c.by_name[frame_type.MESSAGE]
+        payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
+        x, n = int.from_bytes(payload, "little"), payload[1] & 0xF
+        try:
+            ref = c.oracle.frame(frame_type, payload, n)
+        except ValueError:
+            with pytest.raises(ValueError):
+                c.codecs[frame_type].unpack(x, n)
+            return
+        fast = c.codecs[frame_type].unpack(x, n)
+        assert fast == ref
+        assert repr(fast) == repr(ref)
+
+    check()
 
 
 anything = st.one_of(
@@ -318,44 +339,54 @@ FRAMES = {
 
 
 @pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
-@settings(max_examples=300)
-@given(data=st.data(), forced=st.none() | st.integers(-50, 50))
-def test_sender_matches_its_cantools_path(frame_type, data, forced):
+@examples(300)
+def test_sender_matches_its_cantools_path(frame_type, max_examples: int) -> None:
     """Same bytes and clamp counts as the cantools path, for any frame, in range or not."""
-    frame = data.draw(FRAMES[frame_type])
-    node = SENDER_OF[frame_type]
-    fast, ref = Sender(node), Sender(node, oracle=True)
-    for _ in range(2):  # the second frame checks the counters advance alike
-        a = fast.encode(frame, counter=forced)
-        b = ref.encode(frame, counter=forced)
-        assert a.equals(b), (a, b)
-        assert type(a.data) is bytearray
-    assert fast.clamped == ref.clamped
-    assert fast.last_counter(frame_type) == ref.last_counter(frame_type)
+
+    @settings(max_examples=max_examples)
+    @given(data=st.data(), forced=st.none() | st.integers(-50, 50))
+    def check(data, forced) -> None:
+        frame = data.draw(FRAMES[frame_type])
+        node = SENDER_OF[frame_type]
+        fast, ref = Sender(node), Sender(node, oracle=True)
+        for _ in range(2):  # the second frame checks the counters advance alike
+            a = fast.encode(frame, counter=forced)
+            b = ref.encode(frame, counter=forced)
+            assert a.equals(b), (a, b)
+            assert type(a.data) is bytearray
+        assert fast.clamped == ref.clamped
+        assert fast.last_counter(frame_type) == ref.last_counter(frame_type)
+
+    check()
 
 
 @pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
-@settings(max_examples=300)
-@given(data=st.data())
-def test_receiver_matches_its_cantools_path(frame_type, data):
+@examples(300)
+def test_receiver_matches_its_cantools_path(frame_type, max_examples: int) -> None:
     """Random frames (valid CRC, any counter sequence) are classified and decoded alike."""
-    c = contract()
-    message = c.by_name[frame_type.MESSAGE]
-    node = RECEIVER_OF[frame_type]
-    fast = Receiver(node, max_counter_gap=data.draw(st.integers(1, 4)))
-    ref = Receiver(node, max_counter_gap=fast.max_counter_gap, oracle=True)
-    payloads = st.binary(min_size=message.length, max_size=message.length)
-    for _ in range(data.draw(st.integers(1, 6))):
-        payload = data.draw(payloads)
-        if data.draw(st.booleans()):
-            payload = _with_crc(c, message.frame_id, payload)
-        msg = can.Message(
-            arbitration_id=message.frame_id, data=payload, is_extended_id=False, timestamp=1.5
-        )
-        a, b = fast.receive(msg), ref.receive(msg)
-        assert a == b
-        assert repr(a) == repr(b)  # same types too (float vs int, enum members)
-    assert fast.counts == ref.counts
+
+    @settings(max_examples=max_examples)
+    @given(data=st.data())
+    def check(data) -> None:
+        c = contract()
+        message = c.by_name[frame_type.MESSAGE]
+        node = RECEIVER_OF[frame_type]
+        fast = Receiver(node, max_counter_gap=data.draw(st.integers(1, 4)))
+        ref = Receiver(node, max_counter_gap=fast.max_counter_gap, oracle=True)
+        payloads = st.binary(min_size=message.length, max_size=message.length)
+        for _ in range(data.draw(st.integers(1, 6))):
+            payload = data.draw(payloads)
+            if data.draw(st.booleans()):
+                payload = _with_crc(c, message.frame_id, payload)
+            msg = can.Message(
+                arbitration_id=message.frame_id, data=payload, is_extended_id=False, timestamp=1.5
+            )
+            a, b = fast.receive(msg), ref.receive(msg)
+            assert a == b
+            assert repr(a) == repr(b)  # same types too (float vs int, enum members)
+        assert fast.counts == ref.counts
+
+    check()
 
 
 def test_sender_exceptions_and_partial_clamps_match_cantools():
@@ -425,7 +456,10 @@ BO_ 100 GENERIC: 8 A
 """
 
 
-def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signals():
+@examples(500)
+def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signals(
+    max_examples: int,
+) -> None:
     message = cantools.database.load_string(_GENERIC_DBC, strict=True).get_message_by_name(
         "GENERIC"
     )
@@ -443,7 +477,7 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
     class Counter:
         clamped = 0
 
-    @settings(max_examples=500)
+    @settings(max_examples=max_examples)
     @given(st.tuples(*(_in_range(message.get_signal_by_name(n)) for n in names)))
     def encodes_alike(values):
         x = 0
@@ -453,7 +487,7 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
             dict(zip(names, values, strict=True)), strict=True
         )
 
-    @settings(max_examples=500)
+    @settings(max_examples=max_examples)
     @given(st.binary(min_size=8, max_size=8))
     @example(bytes(8))
     def decodes_alike(payload):

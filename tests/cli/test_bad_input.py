@@ -9,8 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from budgets import examples
 from click.testing import CliRunner, Result
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
@@ -435,19 +436,21 @@ HOSTILE = st.sampled_from(
 )
 
 
-@settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(key=st.sampled_from(KEYS), value=HOSTILE | st.text(max_size=30))
-def test_fuzz_validate_never_raises(tiny: Path, key: str, value: str) -> None:
-    res = _invoke(main, ["validate", str(tiny), "--set", f"{key}={value}"])
-    assert res.exception is None or isinstance(res.exception, SystemExit), (
-        key,
-        value,
-        res.exception,
-    )
-    assert res.exit_code in (0, 2), res.output
-    assert "Traceback" not in res.output
+@examples(150)
+def test_fuzz_validate_never_raises(tiny: Path, max_examples: int) -> None:
+    @settings(max_examples=max_examples, deadline=None)
+    @given(key=st.sampled_from(KEYS), value=HOSTILE | st.text(max_size=30))
+    def check(key: str, value: str) -> None:
+        res = _invoke(main, ["validate", str(tiny), "--set", f"{key}={value}"])
+        assert res.exception is None or isinstance(res.exception, SystemExit), (
+            key,
+            value,
+            res.exception,
+        )
+        assert res.exit_code in (0, 2), res.output
+        assert "Traceback" not in res.output
+
+    check()
 
 
 # -- 9: a write failure of any artifact is recorded; the evidence is incomplete ----------
@@ -595,36 +598,50 @@ HOSTILE_OPTION = st.sampled_from(
 )
 
 
-@settings(max_examples=150, deadline=None)
-@given(
-    option=st.sampled_from(
-        ["--seed", "--period-us", "--watchdog-ms", "--bitrate", "--mode", "--plant", "--channel"]
-    ),
-    value=HOSTILE_OPTION,
-)
-def test_fuzz_emulator_options_never_raise(option: str, value: str) -> None:
-    # with an interface python-can lacks, every invocation ends in exit 2: a bad option
-    # or the bus that cannot be opened, never a traceback and never a running emulator
-    res = _invoke(emulator_main, [*NO_BUS, option, value])
-    assert res.exception is None or isinstance(res.exception, SystemExit), (option, value)
-    assert res.exit_code == 2, res.output
-    assert "Traceback" not in res.output
+@examples(150)
+def test_fuzz_emulator_options_never_raise(max_examples: int) -> None:
+    @settings(max_examples=max_examples, deadline=None)
+    @given(
+        option=st.sampled_from(
+            [
+                "--seed",
+                "--period-us",
+                "--watchdog-ms",
+                "--bitrate",
+                "--mode",
+                "--plant",
+                "--channel",
+            ]
+        ),
+        value=HOSTILE_OPTION,
+    )
+    def check(option: str, value: str) -> None:
+        # with an interface python-can lacks, every invocation ends in exit 2: a bad option
+        # or the bus that cannot be opened, never a traceback and never a running emulator
+        res = _invoke(emulator_main, [*NO_BUS, option, value])
+        assert res.exception is None or isinstance(res.exception, SystemExit), (option, value)
+        assert res.exit_code == 2, res.output
+        assert "Traceback" not in res.output
+
+    check()
 
 
 YAMLISH = st.text(alphabet="abc:-[]{}&*!|>'\"#?,.~0123456789e \n\t", max_size=200)
 
 
-@settings(
-    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(text=YAMLISH | st.builds(lambda t: TINY + t, YAMLISH))
-def test_fuzz_scenario_files_never_raise(tmp_path: Path, text: str) -> None:
-    f = tmp_path / "fuzz.yaml"
-    f.write_text(text)
-    res = _invoke(main, ["validate", str(f)])
-    assert res.exception is None or isinstance(res.exception, SystemExit), (text, res.exception)
-    assert res.exit_code in (0, 2), res.output
-    assert "Traceback" not in res.output
+@examples(200)
+def test_fuzz_scenario_files_never_raise(tmp_path: Path, max_examples: int) -> None:
+    @settings(max_examples=max_examples, deadline=None)
+    @given(text=YAMLISH | st.builds(lambda t: TINY + t, YAMLISH))
+    def check(text: str) -> None:
+        f = tmp_path / "fuzz.yaml"
+        f.write_text(text)
+        res = _invoke(main, ["validate", str(f)])
+        assert res.exception is None or isinstance(res.exception, SystemExit), (text, res.exception)
+        assert res.exit_code in (0, 2), res.output
+        assert "Traceback" not in res.output
+
+    check()
 
 
 def test_sweep_resume_from_a_hostile_results_file(tiny: Path, tmp_path: Path) -> None:

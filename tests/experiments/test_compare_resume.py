@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pytest
 from click.testing import CliRunner
 
 from hil_bench.cli import main
@@ -20,6 +21,7 @@ def _key(records: list[dict[str, Any]]) -> list[tuple[Any, ...]]:
     return [(r["index"], r["label"], r["values"]["seed"], r["metrics"]) for r in records]
 
 
+@pytest.mark.slow  # three comparisons and their figures
 def test_interrupted_compare_keeps_json_and_md_and_resume_finishes_it(tmp_path):
     def ctrl_c_after_three(done: int, total: int, rec: dict[str, Any]) -> None:
         if done == 3:
@@ -37,7 +39,7 @@ def test_interrupted_compare_keeps_json_and_md_and_resume_finishes_it(tmp_path):
     again = run_compare(PAPER, out_dir=out, resume=True, **kw)
     assert not again.interrupted and again.reused == 1  # the headline pair runs again
     assert len(again.records) == 4
-    fresh = run_compare(PAPER, out_dir=tmp_path / "fresh", **kw)
+    fresh = run_compare(PAPER, **kw)  # no folder: the same runs, no files or figure
     assert _key(again.records) == _key(fresh.records)
     doc = json.loads((out / "compare.json").read_text(encoding="utf-8"))
     assert doc["interrupted"] is False and doc["finished"] == 4

@@ -66,6 +66,18 @@ def _record(
 
 
 @pytest.fixture(scope="module")
+def paper_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Report]:
+    """Half a second of the paper scenario: a log for what does not depend on its length."""
+    return _record("glass_plate_contact", tmp_path_factory.mktemp("paper"), duration_s=0.5)
+
+
+@pytest.fixture(scope="module")
+def friction_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two seconds of free-space motion with the scenario's own plant, for the twin."""
+    return _record("identification_friction", tmp_path_factory.mktemp("fr"), duration_s=2.0)[0]
+
+
+@pytest.fixture(scope="module")
 def truth_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     base = tmp_path_factory.mktemp("truth")
     return [
@@ -77,8 +89,8 @@ def truth_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 # -- logs as cycles -----------------------------------------------------------------------
 
 
-def test_every_answered_command_becomes_one_cycle(tmp_path: Path) -> None:
-    log, report = _record("glass_plate_contact", tmp_path, duration_s=0.5)
+def test_every_answered_command_becomes_one_cycle(paper_log: tuple[Path, Report]) -> None:
+    log, report = paper_log
     data = read_cycles([log])
     assert data.cycles == report.timing["cycles"]
     assert [(s.start, s.stop) for s in data.segments] == [(0, data.cycles)]
@@ -88,10 +100,9 @@ def test_every_answered_command_becomes_one_cycle(tmp_path: Path) -> None:
     assert np.ptp(data.command_nmm[:, 1]) > 10.0
 
 
-def test_a_gap_splits_the_log_into_segments(tmp_path: Path) -> None:
-    log, _ = _record("glass_plate_contact", tmp_path, duration_s=0.5)
-    lines = log.read_text().splitlines()
-    cut = log.with_name("gap.log")
+def test_a_gap_splits_the_log_into_segments(paper_log: tuple[Path, Report], tmp_path: Path) -> None:
+    lines = paper_log[0].read_text().splitlines()
+    cut = tmp_path / "gap.log"
     # drop 20 consecutive frames in the middle: commands lose their answers
     cut.write_text("\n".join(lines[:800] + lines[820:]) + "\n")
     data = read_cycles([cut])
@@ -136,6 +147,7 @@ def test_a_short_log_is_refused(tmp_path: Path) -> None:
         identify(read_cycles([log]))
 
 
+@pytest.mark.slow
 def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> None:
     truth = _truth().model_dump()
     defaults = load_scenario(SCEN / "glass_plate_contact.yaml").plant.model_dump()
@@ -185,10 +197,9 @@ def test_a_log_without_motion_names_what_cannot_be_identified(tmp_path: Path) ->
 
 
 def test_the_twin_with_the_recording_plant_matches_and_a_wrong_plant_does_not(
-    tmp_path: Path,
+    friction_log: Path,
 ) -> None:
-    log, _ = _record("identification_friction", tmp_path, duration_s=4.0)
-    data = read_cycles([log])
+    data = read_cycles([friction_log])
     sc = load_scenario(SCEN / "identification_friction.yaml")
     same = twin.compare(data, twin.predict(data, sc.plant, sc.dsp))
     wrong_plant = twin.merge_plant(sc.plant, {"actuator2": {"viscous_nmm_per_deg_s": 1.0}})
@@ -202,6 +213,7 @@ def test_the_twin_with_the_recording_plant_matches_and_a_wrong_plant_does_not(
 # -- the commands -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_identify_writes_a_plant_file_every_plant_input_accepts(
     truth_logs: list[Path], tmp_path: Path
 ) -> None:
@@ -224,6 +236,7 @@ def test_identify_writes_a_plant_file_every_plant_input_accepts(
     )
 
 
+@pytest.mark.slow
 def test_identify_without_allow_partial_refuses_an_incomplete_result(
     truth_logs: list[Path], tmp_path: Path
 ) -> None:
@@ -236,21 +249,22 @@ def test_identify_without_allow_partial_refuses_an_incomplete_result(
 
 @pytest.mark.parametrize("bad", ["folder", "nofolder"])
 def test_identify_checks_its_output_path_first(
-    truth_logs: list[Path], tmp_path: Path, bad: str
+    paper_log: tuple[Path, Report], tmp_path: Path, bad: str
 ) -> None:
     out = tmp_path if bad == "folder" else tmp_path / "missing" / "plant.yaml"
-    res = CliRunner().invoke(main, ["identify", str(truth_logs[0]), "--out", str(out)])
+    res = CliRunner().invoke(main, ["identify", str(paper_log[0]), "--out", str(out)])
     assert res.exit_code == 2
     assert "--out" in res.output
 
 
-def test_twin_command_writes_its_report_and_a_two_root_recording(tmp_path: Path) -> None:
-    log, _ = _record("identification_friction", tmp_path / "run", duration_s=2.0)
+def test_twin_command_writes_its_report_and_a_two_root_recording(
+    friction_log: Path, tmp_path: Path
+) -> None:
     res = CliRunner().invoke(
         main,
         [
             "twin",
-            str(log),
+            str(friction_log),
             "--scenario",
             str(SCEN / "identification_friction.yaml"),
             "--out",

@@ -19,6 +19,7 @@ from typing import Any
 import can
 import pytest
 import yaml
+from budgets import examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -70,39 +71,47 @@ def _valid_for(rx_node: str, msg: can.Message) -> bool:
     return c.crc(msg.arbitration_id, msg.data, msg.data[1] & 0xF) == msg.data[0]
 
 
-@settings(FUZZ, max_examples=600)
-@given(st.lists(frames, min_size=1, max_size=20), st.sampled_from(["HOST", "FINGER_DSP"]))
-def test_random_frames_into_the_codec_are_rejected_and_counted(msgs, node):
-    rx = Receiver(node, max_counter_gap=3)
-    for msg in msgs:
-        before = dict(rx.counts)
-        result = rx.receive(msg)
-        changed = {k for k in Check if rx.counts[k] != before[k]}
-        assert changed == {result.check} and rx.counts[result.check] == before[result.check] + 1
-        assert (result.frame is not None) == (result.check is Check.OK)
-        if result.check is Check.OK:
-            assert _valid_for(node, msg)
-        elif result.check is not Check.NOT_FOR_US:
-            assert result.check in REJECTED
+@examples(600)
+def test_random_frames_into_the_codec_are_rejected_and_counted(max_examples: int) -> None:
+    @settings(FUZZ, max_examples=max_examples)
+    @given(st.lists(frames, min_size=1, max_size=20), st.sampled_from(["HOST", "FINGER_DSP"]))
+    def check(msgs, node) -> None:
+        rx = Receiver(node, max_counter_gap=3)
+        for msg in msgs:
+            before = dict(rx.counts)
+            result = rx.receive(msg)
+            changed = {k for k in Check if rx.counts[k] != before[k]}
+            assert changed == {result.check} and rx.counts[result.check] == before[result.check] + 1
+            assert (result.frame is not None) == (result.check is Check.OK)
+            if result.check is Check.OK:
+                assert _valid_for(node, msg)
+            elif result.check is not Check.NOT_FOR_US:
+                assert result.check in REJECTED
+
+    check()
 
 
-@settings(FUZZ, max_examples=300)
-@given(st.lists(frames, min_size=1, max_size=30), st.sampled_from(list(DspState)[:3]))
-def test_random_frames_into_the_emulators_frame_handler_never_raise(msgs, state):
-    dsp = Dsp(PlantParams(), DspConfig(), seed=1, now_ns=0, initial_joint_deg=(0.0, 20.0))
-    dsp.state = state
-    now = 30_000_000
-    for msg in msgs:
-        before = dsp.counters.rejected
-        out = dsp.on_frame(msg, now)
-        assert all(isinstance(m, can.Message) for m in out)
-        own = msg.arbitration_id in contract().sent_by("FINGER_DSP") and not (
-            msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd
-        )
-        if not own and not _valid_for("FINGER_DSP", msg):
-            assert dsp.counters.rejected == before + 1
-        now += 1_000_000
-    assert dsp.state in DspState
+@examples(300)
+def test_random_frames_into_the_emulators_frame_handler_never_raise(max_examples: int) -> None:
+    @settings(FUZZ, max_examples=max_examples)
+    @given(st.lists(frames, min_size=1, max_size=30), st.sampled_from(list(DspState)[:3]))
+    def check(msgs, state) -> None:
+        dsp = Dsp(PlantParams(), DspConfig(), seed=1, now_ns=0, initial_joint_deg=(0.0, 20.0))
+        dsp.state = state
+        now = 30_000_000
+        for msg in msgs:
+            before = dsp.counters.rejected
+            out = dsp.on_frame(msg, now)
+            assert all(isinstance(m, can.Message) for m in out)
+            own = msg.arbitration_id in contract().sent_by("FINGER_DSP") and not (
+                msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd
+            )
+            if not own and not _valid_for("FINGER_DSP", msg):
+                assert dsp.counters.rejected == before + 1
+            now += 1_000_000
+        assert dsp.state in DspState
+
+    check()
 
 
 # -- scenarios ------------------------------------------------------------------------------
@@ -214,19 +223,23 @@ def _get(doc: Any, path: tuple[Any, ...]) -> Any:
     return node
 
 
-@settings(FUZZ, max_examples=200, suppress_health_check=[HealthCheck.too_slow])
-@given(wrong_scenarios())
-def test_wrong_yaml_is_a_scenario_error_with_a_key_path(doc):
-    text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True)
-    try:
-        sc = load_scenario_text(text, "<fuzz>")
-    except ScenarioError as exc:
-        lines = str(exc).splitlines()
-        assert lines
-        for line in lines:
-            assert LINE.match(line), line
-    else:
-        assert isinstance(sc, Scenario)
+@examples(200)
+def test_wrong_yaml_is_a_scenario_error_with_a_key_path(max_examples: int) -> None:
+    @settings(FUZZ, max_examples=max_examples, suppress_health_check=[HealthCheck.too_slow])
+    @given(wrong_scenarios())
+    def check(doc) -> None:
+        text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True)
+        try:
+            sc = load_scenario_text(text, "<fuzz>")
+        except ScenarioError as exc:
+            lines = str(exc).splitlines()
+            assert lines
+            for line in lines:
+                assert LINE.match(line), line
+        else:
+            assert isinstance(sc, Scenario)
+
+    check()
 
 
 # -- random fault schedules -----------------------------------------------------------------
@@ -277,27 +290,34 @@ MOTORS_OFF = (DspState.BOOT, DspState.READY, DspState.FAULT)
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@settings(FUZZ, max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(schedules())
-def test_random_fault_schedules_end_in_a_report_with_the_motors_off(monkeypatch, faults):
+@examples(25)
+def test_random_fault_schedules_end_in_a_report_with_the_motors_off(
+    monkeypatch, max_examples: int
+) -> None:
     """Whatever the faults, the DSP itself ends with its motors off, and the report says
     so whenever the host could see it (a bus fault may hide the DSP's last status: then
     the report must not claim more than the host saw)."""
-    monkeypatch.setattr(runner_module, "InProcessEmulator", WatchedEmulator)
-    WatchedEmulator.last = None
-    doc = copy.deepcopy(BASE)
-    doc["faults"] = faults
-    doc["expect"] = {}
-    doc["duration_s"] = 0.25
-    sc = load_scenario_text(yaml.safe_dump(doc), "<fuzz>")
-    rep = run_scenario(sc, RunOptions(recording=False, handle_sigint=False)).report
-    internal = [e for e in rep.events if e.text.startswith("internal error")]
-    assert not internal, internal
-    assert len(rep.injected_faults) == len(faults)
-    assert WatchedEmulator.last is not None
-    dsp_state = WatchedEmulator.last.dsp.state
-    assert dsp_state in MOTORS_OFF, (dsp_state, rep.stop)
-    stop = rep.stop
-    assert stop.motors_disabled is (stop.dsp_state in {s.name for s in MOTORS_OFF})
-    if stop.motors_disabled or not any(f["kind"].startswith("bus_") for f in faults):
-        assert stop.motors_disabled is True and stop.dsp_state == dsp_state.name
+
+    @settings(FUZZ, max_examples=max_examples)
+    @given(schedules())
+    def check(faults) -> None:
+        monkeypatch.setattr(runner_module, "InProcessEmulator", WatchedEmulator)
+        WatchedEmulator.last = None
+        doc = copy.deepcopy(BASE)
+        doc["faults"] = faults
+        doc["expect"] = {}
+        doc["duration_s"] = 0.25
+        sc = load_scenario_text(yaml.safe_dump(doc), "<fuzz>")
+        rep = run_scenario(sc, RunOptions(recording=False, handle_sigint=False)).report
+        internal = [e for e in rep.events if e.text.startswith("internal error")]
+        assert not internal, internal
+        assert len(rep.injected_faults) == len(faults)
+        assert WatchedEmulator.last is not None
+        dsp_state = WatchedEmulator.last.dsp.state
+        assert dsp_state in MOTORS_OFF, (dsp_state, rep.stop)
+        stop = rep.stop
+        assert stop.motors_disabled is (stop.dsp_state in {s.name for s in MOTORS_OFF})
+        if stop.motors_disabled or not any(f["kind"].startswith("bus_") for f in faults):
+            assert stop.motors_disabled is True and stop.dsp_state == dsp_state.name
+
+    check()

@@ -31,6 +31,20 @@ PAPER = ROOT / "scenarios" / "glass_plate_contact.yaml"
 NAME = "glass_plate_contact"
 LONG = ["--set", "duration_s=600", "--set", "expect.switch=null"]
 SIGNALS = [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)]
+
+
+def signals(quick: signal.Signals) -> pytest.MarkDecorator:
+    """Every signal in the whole suite; only ``quick`` in the inner loop (``-m "not slow"``):
+    one handler serves all three, and each case starts a bench of its own."""
+    return pytest.mark.parametrize(
+        ("signum", "code"),
+        [
+            pytest.param(n, c, id=f"{n}-{c}", marks=() if n == quick else pytest.mark.slow)
+            for n, c in SIGNALS
+        ],
+    )
+
+
 WAIT_S = 300.0  # only a hung bench ever gets near this; the tests wait for lines
 
 
@@ -101,7 +115,7 @@ def check_interrupted(r: Signalled, signum: int, code: int) -> None:
     assert rep["events"][-1]["kind"] == "disable"
 
 
-@pytest.mark.parametrize(("signum", "code"), SIGNALS, ids=lambda v: str(v))
+@signals(quick=signal.SIGINT)
 def test_signal_in_the_loop_disables_keeps_report_and_recording(tmp_path, signum, code):
     r = signalled_run(tmp_path, LONG, "running", signum)
     check_interrupted(r, signum, code)
@@ -111,7 +125,7 @@ def test_signal_in_the_loop_disables_keeps_report_and_recording(tmp_path, signum
     list(rr.chunk.RrdReader(str(r.run_dir / "trace.rrd")).stream())  # a complete file
 
 
-@pytest.mark.parametrize(("signum", "code"), SIGNALS, ids=lambda v: str(v))
+@signals(quick=signal.SIGTERM)
 def test_signal_while_waiting_for_the_dsp_sends_disable_and_keeps_the_report(
     tmp_path, signum, code
 ):
@@ -133,7 +147,7 @@ def test_signal_while_waiting_for_the_dsp_sends_disable_and_keeps_the_report(
     assert r.report["timing"]["cycles"] == 0
 
 
-@pytest.mark.parametrize(("signum", "code"), SIGNALS, ids=lambda v: str(v))
+@signals(quick=signal.SIGHUP)
 def test_signal_while_the_realtime_floor_starts_keeps_the_report(tmp_path, signum, code):
     """The concurrent floor's process starts before the bus is opened, so nothing can be
     enabled; the run still ends by the rules, with no floor (it never ran beside a loop)."""
@@ -155,7 +169,7 @@ def _isolation() -> str | None:
 
 
 @pytest.mark.isolated
-@pytest.mark.parametrize(("signum", "code"), SIGNALS, ids=lambda v: str(v))
+@signals(quick=signal.SIGTERM)
 def test_signal_while_the_child_emulator_starts_disables_and_stops_it(tmp_path, signum, code):
     """``--emulator process`` in a private namespace (the bench's own, not ``--isolate``,
     so the signal reaches the run itself): the child has just been started."""
@@ -187,7 +201,7 @@ def test_signal_while_the_child_emulator_starts_disables_and_stops_it(tmp_path, 
     assert r.report["timing"]["cycles"] == 0
 
 
-@pytest.mark.parametrize(("signum", "code"), SIGNALS, ids=lambda v: str(v))
+@signals(quick=signal.SIGINT)
 def test_a_signal_to_the_group_in_realtime_keeps_the_recording_from_the_writer_process(
     tmp_path, signum, code
 ):
