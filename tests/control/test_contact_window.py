@@ -52,12 +52,20 @@ def hand_like() -> RunResult:
     return _run()
 
 
+@pytest.fixture(scope="module")
+def hand_like_short() -> RunResult:
+    """Long enough for the window (it ends 1.3 s after the switch, at about 1.3 s)."""
+    return _run("duration_s=3")
+
+
+@pytest.mark.slow
 def test_controller1_joint1_error_does_not_grow_in_contact(hand_like: RunResult) -> None:
     early = _window_rmse(hand_like, 0.3)
     late = _window_rmse(hand_like, 3.3)
     assert 0.0 < late <= 1.5 * early + 0.01, (early, late)
 
 
+@pytest.mark.slow
 def test_the_first_plant_fails_that_check(hand_like: RunResult) -> None:
     """On the first plant (no damping behind the stick spring) C1's joint-1 loop is linearly
     unstable and creeps: the same check sees the error grow, so it can fail."""
@@ -67,10 +75,10 @@ def test_the_first_plant_fails_that_check(hand_like: RunResult) -> None:
     assert late > 1.5 * early + 0.01, (early, late)
 
 
-def test_contact_window_metrics_are_the_fixed_window(hand_like: RunResult) -> None:
-    m = hand_like.report.metrics
+def test_contact_window_metrics_are_the_fixed_window(hand_like_short: RunResult) -> None:
+    m = hand_like_short.report.metrics
     assert CONTACT_WINDOW_S == 1.0
     assert m["joint1_position_rmse_contact_deg"] == pytest.approx(
-        _window_rmse(hand_like, 0.3), rel=1e-3
+        _window_rmse(hand_like_short, 0.3), rel=1e-3
     )
     assert m["joint1_position_mae_contact_deg"] >= m["joint1_position_rmse_contact_deg"]

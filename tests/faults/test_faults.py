@@ -117,6 +117,7 @@ def test_random_drops_are_deterministic_for_a_seed_and_change_with_it():
     assert c.injected_faults[0]["frames_affected"] != a.injected_faults[0]["frames_affected"]
 
 
+@pytest.mark.slow  # two 3 s runs, one with 36 000 extra frames
 def test_flood_changes_nothing_the_controller_sees():
     flood = run_scenario(load_scenario(SC / "fault_bus_flood.yaml"), quick()).report
     clean = run_scenario(load_scenario(SC / "fault_bus_flood.yaml", ["faults=[]"]), quick()).report

@@ -111,7 +111,9 @@ def test_the_issue_case_ends_in_the_host_safe_stop_not_the_dsp_trip():
     assert r.report.stop.motors_disabled
 
 
-@pytest.mark.parametrize("max_missing", [1, 14, 15, 16, 17, 31, 32, 50, 10_000])
+@pytest.mark.parametrize(
+    "max_missing", [1, 14, 15, 16, 17, 31, 32, 50, pytest.param(10_000, marks=pytest.mark.slow)]
+)
 def test_the_hold_limit_fires_after_exactly_max_missing_cycles(max_missing):
     """Holding still in free space with every answer dropped: only the host can stop it."""
     drop_s = 0.1

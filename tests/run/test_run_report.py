@@ -27,11 +27,9 @@ def test_the_schema_is_a_valid_json_schema():
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
-def test_every_shipped_scenarios_report_matches_the_schema(path, tmp_path):
-    r = run_scenario(
-        load_scenario(path), RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.6)
-    )
-    doc = json.loads((tmp_path / "report.json").read_text())
+def test_every_shipped_scenarios_report_matches_the_schema(path, shipped_run):
+    r = shipped_run(path)
+    doc = json.loads((r.run_dir / "report.json").read_text())
     assert doc["schema_version"] == SCHEMA_VERSION
     VALIDATOR.validate(doc)
     assert doc == json.loads(json.dumps(r.report.to_json()))  # the file is the typed report

@@ -26,19 +26,23 @@ def quick(**kw):
     return RunOptions(recording=False, handle_sigint=False, **kw)
 
 
+@pytest.fixture(scope="module")
+def paper_report():
+    """One lock-step run of the paper scenario as shipped, for the tests that compare to it."""
+    return run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
-def test_every_shipped_scenario_smoke_runs(path):
-    r = run_scenario(load_scenario(path), quick(duration_s=0.3))
-    rep = r.report
+def test_every_shipped_scenario_smoke_runs(path, shipped_run):
+    rep = shipped_run(path).report
     assert rep.shortened and not rep.aborted, rep.abort_reason
-    assert rep.timing["cycles"] == 300 or rep.stop_reason != "end of scenario"
+    assert rep.timing["cycles"] == 600 or rep.stop_reason != "end of scenario"
     assert rep.stop.motors_disabled is True
 
 
-def test_paper_scenario_passes_and_is_deterministic():
-    sc = load_scenario(SC / "glass_plate_contact.yaml")
-    a = run_scenario(sc, quick()).report
-    b = run_scenario(sc, quick()).report
+def test_paper_scenario_passes_and_is_deterministic(paper_report):
+    a = paper_report
+    b = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
     assert a.passed, [c for c in a.checks if not c.passed]
     assert a.metrics == b.metrics
     assert a.switch["events"] == b.switch["events"]
@@ -48,8 +52,8 @@ def test_paper_scenario_passes_and_is_deterministic():
     assert c.metrics != a.metrics  # the seed reaches the sensor noise
 
 
-def test_a_changed_gain_changes_the_result():
-    base = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
+def test_a_changed_gain_changes_the_result(paper_report):
+    base = paper_report
     soft = run_scenario(
         load_scenario(SC / "glass_plate_contact.yaml", ["controller.gains.kp_nmm_per_deg=40"]),
         quick(),

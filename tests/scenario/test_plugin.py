@@ -12,7 +12,7 @@ PAPER = (ROOT / "scenarios" / "glass_plate_contact.yaml").read_text()
 def test_plugin_collects_and_runs_the_shipped_scenarios(pytester):
     res = pytester.runpytest(
         str(ROOT / "scenarios"),
-        "--hil-duration=0.2",
+        "--hil-duration=0.05",
         f"--hil-out={pytester.path / 'runs'}",
         "-p",
         "no:cacheprovider",
