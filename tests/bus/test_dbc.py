@@ -187,30 +187,19 @@ def _crc8_autosar_bitwise(data: bytes) -> int:
 
 def test_the_documented_e2e_rule_reproduces_the_codecs_frames():
     """A node written from the documented rule accepts every frame the codec sends."""
-    from hil_bench.bus.codec import (
-        ActuatorCommand,
-        DspControl,
-        DspRequest,
-        DspState,
-        DspStatus,
-        Encoders,
-        Fault,
-        JointTorques,
-        Sender,
-        SensorStatus,
-    )
+    from hil_bench.bus import codec
 
     c = Contract()
     frames = [
-        ("HOST", ActuatorCommand((12.5, -3.25), (1, 0))),
-        ("HOST", DspControl(DspRequest.ENABLE)),
-        ("FINGER_DSP", Encoders((1.0, 2.0), 3)),
-        ("FINGER_DSP", JointTorques((4.0, -5.0), SensorStatus.OK, 3)),
-        ("FINGER_DSP", DspStatus(DspState.READY, Fault.NONE, 0, 0, 0)),
+        ("HOST", codec.ActuatorCommand((12.5, -3.25), (1, 0))),
+        ("HOST", codec.DspControl(codec.DspRequest.ENABLE)),
+        ("FINGER_DSP", codec.Encoders((1.0, 2.0), 3)),
+        ("FINGER_DSP", codec.JointTorques((4.0, -5.0), codec.SensorStatus.OK, 3)),
+        ("FINGER_DSP", codec.DspStatus(codec.DspState.READY, codec.Fault.NONE, 0, 0, 0)),
     ]
     checked = 0
     for node, frame in frames:
-        sender = Sender(node, c)
+        sender = codec.Sender(node, c)
         for _ in range(17):  # every counter value, and the wrap
             msg = sender.encode(frame)
             data = bytes(msg.data)

@@ -12,30 +12,7 @@ from budgets import examples
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from hil_bench.bus.codec import (
-    DBC_PATH,
-    FRAME_TYPES,
-    ActuatorCommand,
-    Check,
-    Contract,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    Fault,
-    JointTorques,
-    Receiver,
-    Sender,
-    SensorStatus,
-    Unsupported,
-    _field_pack,
-    _field_unpack,
-    contract,
-    frame_from_values,
-    message_layouts,
-    signal_layout,
-)
+from hil_bench.bus import codec
 from hil_bench.bus.frames import SPEC_BY_TYPE, FrameSpec, Rule, pair, scalar
 
 torque = st.floats(-1600.0, 1600.0, allow_nan=False)
@@ -44,15 +21,15 @@ counter = st.integers(0, 15)
 
 
 def roundtrip(frame, sender_node="HOST", receiver_node="FINGER_DSP"):
-    msg = Sender(sender_node).encode(frame)
-    rx = Receiver(receiver_node).receive(msg)
-    assert rx.check is Check.OK, rx
+    msg = codec.Sender(sender_node).encode(frame)
+    rx = codec.Receiver(receiver_node).receive(msg)
+    assert rx.check is codec.Check.OK, rx
     return msg, rx.frame
 
 
 @given(torque, torque, st.integers(0, 1), st.integers(0, 1))
 def test_command_roundtrip(t1, t2, m1, m2):
-    _, f = roundtrip(ActuatorCommand((t1, t2), (m1, m2)))
+    _, f = roundtrip(codec.ActuatorCommand((t1, t2), (m1, m2)))
     assert abs(f.torque_nmm[0] - t1) <= 0.025 + 1e-9
     assert abs(f.torque_nmm[1] - t2) <= 0.025 + 1e-9
     assert f.mode == (m1, m2)
@@ -60,7 +37,7 @@ def test_command_roundtrip(t1, t2, m1, m2):
 
 @given(angle, angle, counter)
 def test_encoders_roundtrip(a1, a2, c):
-    _, f = roundtrip(Encoders((a1, a2), c), "FINGER_DSP", "HOST")
+    _, f = roundtrip(codec.Encoders((a1, a2), c), "FINGER_DSP", "HOST")
     assert abs(f.actuator_deg[0] - a1) <= 0.0005 + 1e-9
     assert abs(f.actuator_deg[1] - a2) <= 0.0005 + 1e-9
     assert f.cmd_counter == c
@@ -68,15 +45,17 @@ def test_encoders_roundtrip(a1, a2, c):
 
 @given(torque, torque, st.integers(0, 15), counter)
 def test_torques_roundtrip(t1, t2, status, c):
-    _, f = roundtrip(JointTorques((t1, t2), SensorStatus(status), c), "FINGER_DSP", "HOST")
+    _, f = roundtrip(
+        codec.JointTorques((t1, t2), codec.SensorStatus(status), c), "FINGER_DSP", "HOST"
+    )
     assert abs(f.torque_nmm[0] - t1) <= 0.025 + 1e-9
     assert abs(f.torque_nmm[1] - t2) <= 0.025 + 1e-9
-    assert f.status == SensorStatus(status)
+    assert f.status == codec.SensorStatus(status)
     assert f.cmd_counter == c
 
 
 @given(
-    st.sampled_from(list(DspState)),
+    st.sampled_from(list(codec.DspState)),
     st.integers(0, 31),
     st.integers(0, 65535),
     counter,
@@ -84,22 +63,22 @@ def test_torques_roundtrip(t1, t2, status, c):
 )
 def test_status_roundtrip(state, faults, rejected, last, interval):
     _, f = roundtrip(
-        DspStatus(state, Fault(faults), rejected, last, interval), "FINGER_DSP", "HOST"
+        codec.DspStatus(state, codec.Fault(faults), rejected, last, interval), "FINGER_DSP", "HOST"
     )
-    assert (f.state, f.faults, f.rejected_frames) == (state, Fault(faults), rejected)
+    assert (f.state, f.faults, f.rejected_frames) == (state, codec.Fault(faults), rejected)
     assert (f.last_cmd_counter, f.max_cmd_interval_us) == (last, interval)
 
 
-@given(st.sampled_from(list(DspRequest)))
+@given(st.sampled_from(list(codec.DspRequest)))
 def test_control_roundtrip(req):
-    _, f = roundtrip(DspControl(req))
+    _, f = roundtrip(codec.DspControl(req))
     assert f.request is req
 
 
 def test_out_of_range_is_clamped_and_counted():
-    s = Sender("HOST")
-    msg = s.encode(ActuatorCommand((5000.0, -5000.0)))
-    f = Receiver("FINGER_DSP").receive(msg).frame
+    s = codec.Sender("HOST")
+    msg = s.encode(codec.ActuatorCommand((5000.0, -5000.0)))
+    f = codec.Receiver("FINGER_DSP").receive(msg).frame
     assert f.torque_nmm == (1600.0, -1600.0)
     assert s.clamped == 2
 
@@ -109,63 +88,63 @@ def test_one_bit_flip_is_rejected(max_examples: int) -> None:
     @settings(max_examples=max_examples)
     @given(torque, torque, st.data())
     def check(t1, t2, data) -> None:
-        msg = Sender("HOST").encode(ActuatorCommand((t1, t2)))
+        msg = codec.Sender("HOST").encode(codec.ActuatorCommand((t1, t2)))
         bit = data.draw(st.integers(0, 8 * len(msg.data) - 1))
         payload = bytearray(msg.data)
         payload[bit // 8] ^= 1 << (bit % 8)
         bad = can.Message(arbitration_id=msg.arbitration_id, data=payload, is_extended_id=False)
-        assert Receiver("FINGER_DSP").receive(bad).check is not Check.OK
+        assert codec.Receiver("FINGER_DSP").receive(bad).check is not codec.Check.OK
 
     check()
 
 
 def test_counters_advance_and_repeats_and_skips_are_rejected():
-    s, r = Sender("HOST"), Receiver("FINGER_DSP")
-    msgs = [s.encode(ActuatorCommand((0.0, 0.0))) for _ in range(20)]
+    s, r = codec.Sender("HOST"), codec.Receiver("FINGER_DSP")
+    msgs = [s.encode(codec.ActuatorCommand((0.0, 0.0))) for _ in range(20)]
     assert [m.data[1] & 0xF for m in msgs[:17]] == [*range(16), 0]
-    assert r.receive(msgs[0]).check is Check.OK
-    assert r.receive(msgs[0]).check is Check.REPEATED_COUNTER
-    assert r.receive(msgs[1]).check is Check.OK
-    assert r.receive(msgs[3]).check is Check.SKIPPED_COUNTER  # one frame lost: rejected...
-    assert r.receive(msgs[4]).check is Check.OK  # ...and resynchronised
-    assert r.counts[Check.OK] == 3 and r.rejected == 2
+    assert r.receive(msgs[0]).check is codec.Check.OK
+    assert r.receive(msgs[0]).check is codec.Check.REPEATED_COUNTER
+    assert r.receive(msgs[1]).check is codec.Check.OK
+    assert r.receive(msgs[3]).check is codec.Check.SKIPPED_COUNTER  # one frame lost: rejected...
+    assert r.receive(msgs[4]).check is codec.Check.OK  # ...and resynchronised
+    assert r.counts[codec.Check.OK] == 3 and r.rejected == 2
 
 
 def test_host_tolerates_a_gap_and_counts_it():
-    s, r = Sender("FINGER_DSP"), Receiver("HOST", max_counter_gap=3)
-    msgs = [s.encode(Encoders((0.0, 0.0), 0)) for _ in range(6)]
-    assert r.receive(msgs[0]).check is Check.OK
+    s, r = codec.Sender("FINGER_DSP"), codec.Receiver("HOST", max_counter_gap=3)
+    msgs = [s.encode(codec.Encoders((0.0, 0.0), 0)) for _ in range(6)]
+    assert r.receive(msgs[0]).check is codec.Check.OK
     rx = r.receive(msgs[2])
-    assert rx.check is Check.OK and rx.lost == 1
-    assert r.receive(msgs[5]).check is Check.OK
+    assert rx.check is codec.Check.OK and rx.lost == 1
+    assert r.receive(msgs[5]).check is codec.Check.OK
 
 
 def test_wrong_dlc_unknown_id_own_frames_and_odd_frames():
-    s, r = Sender("HOST"), Receiver("FINGER_DSP")
-    msg = s.encode(ActuatorCommand((1.0, 2.0)))
+    s, r = codec.Sender("HOST"), codec.Receiver("FINGER_DSP")
+    msg = s.encode(codec.ActuatorCommand((1.0, 2.0)))
     short = can.Message(arbitration_id=msg.arbitration_id, data=msg.data[:5], is_extended_id=False)
-    assert r.receive(short).check is Check.BAD_DLC
+    assert r.receive(short).check is codec.Check.BAD_DLC
     assert (
         r.receive(can.Message(arbitration_id=0x555, data=b"\0" * 8, is_extended_id=False)).check
-        is Check.UNKNOWN_ID
+        is codec.Check.UNKNOWN_ID
     )
-    own = Sender("FINGER_DSP").encode(Encoders((0.0, 0.0), 0))
-    assert r.receive(own).check is Check.NOT_FOR_US
+    own = codec.Sender("FINGER_DSP").encode(codec.Encoders((0.0, 0.0), 0))
+    assert r.receive(own).check is codec.Check.NOT_FOR_US
     ext = can.Message(arbitration_id=msg.arbitration_id, data=msg.data, is_extended_id=True)
-    assert r.receive(ext).check is Check.BAD_FRAME
+    assert r.receive(ext).check is codec.Check.BAD_FRAME
     remote = can.Message(
         arbitration_id=msg.arbitration_id, is_remote_frame=True, dlc=6, is_extended_id=False
     )
-    assert r.receive(remote).check is Check.BAD_FRAME
+    assert r.receive(remote).check is codec.Check.BAD_FRAME
 
 
 def test_forced_counter_with_valid_crc_is_a_repeat():
     """A stale counter re-sent with a valid CRC (fault injection) is caught by the counter."""
-    s, r = Sender("HOST"), Receiver("FINGER_DSP")
-    first = s.encode(ActuatorCommand((1.0, 2.0)))
-    stale = s.encode(ActuatorCommand((3.0, 4.0)), counter=first.data[1] & 0xF)
-    assert r.receive(first).check is Check.OK
-    assert r.receive(stale).check is Check.REPEATED_COUNTER
+    s, r = codec.Sender("HOST"), codec.Receiver("FINGER_DSP")
+    first = s.encode(codec.ActuatorCommand((1.0, 2.0)))
+    stale = s.encode(codec.ActuatorCommand((3.0, 4.0)), counter=first.data[1] & 0xF)
+    assert r.receive(first).check is codec.Check.OK
+    assert r.receive(stale).check is codec.Check.REPEATED_COUNTER
 
 
 @examples(400)
@@ -173,22 +152,22 @@ def test_random_frames_never_raise(max_examples: int) -> None:
     @settings(max_examples=max_examples)
     @given(st.integers(0, 0x7FF), st.binary(min_size=0, max_size=8))
     def check(arb_id, payload) -> None:
-        rx = Receiver("FINGER_DSP").receive(
+        rx = codec.Receiver("FINGER_DSP").receive(
             can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
         )
-        assert rx.check in Check
-        assert (rx.frame is not None) == (rx.check is Check.OK)
+        assert rx.check in codec.Check
+        assert (rx.frame is not None) == (rx.check is codec.Check.OK)
 
     check()
 
 
 @pytest.mark.parametrize("node", ["HOST", "FINGER_DSP"])
 def test_sender_last_counter(node):
-    s = Sender(node)
-    assert s.last_counter(DspControl) == -1
-    s.encode(DspControl(DspRequest.ENABLE))
-    s.encode(DspControl(DspRequest.ENABLE))
-    assert s.last_counter(DspControl) == 1
+    s = codec.Sender(node)
+    assert s.last_counter(codec.DspControl) == -1
+    s.encode(codec.DspControl(codec.DspRequest.ENABLE))
+    s.encode(codec.DspControl(codec.DspRequest.ENABLE))
+    assert s.last_counter(codec.DspControl) == 1
 
 
 @given(
@@ -200,9 +179,7 @@ def test_crc_equals_cantools_profile2_reference(payload, counter, frame_id):
     """Our fast CRC is exactly the AUTOSAR profile 2 CRC that cantools computes."""
     from cantools.autosar.end_to_end import compute_profile2_crc
 
-    from hil_bench.bus.codec import contract
-
-    c = contract()
+    c = codec.contract()
     data_id = (c.data_id[frame_id] + counter) & 0xFF
     assert c.crc(frame_id, payload, counter) == compute_profile2_crc(payload, data_id)
 
@@ -213,7 +190,7 @@ def test_crc_equals_cantools_profile2_reference(payload, counter, frame_id):
 # exactly, and ``Sender.encode``/``Receiver.receive`` must behave exactly as
 # they do with ``oracle=True``.
 
-SENDER_OF = {t: next(iter(contract().by_name[t.MESSAGE].senders)) for t in FRAME_TYPES}
+SENDER_OF = {t: next(iter(codec.contract().by_name[t.MESSAGE].senders)) for t in codec.FRAME_TYPES}
 RECEIVER_OF = {t: "HOST" if node == "FINGER_DSP" else "FINGER_DSP" for t, node in SENDER_OF.items()}
 
 
@@ -230,23 +207,23 @@ def _in_range(signal) -> st.SearchStrategy:
     return st.one_of(st.floats(lo, hi), half, grid)
 
 
-def _with_crc(c: Contract, fid: int, payload: bytes | bytearray) -> bytearray:
+def _with_crc(c: codec.Contract, fid: int, payload: bytes | bytearray) -> bytearray:
     out = bytearray(payload)
     out[0] = c.crc(fid, out, out[1] & 0xF)
     return out
 
 
 def test_packaged_dbc_is_fully_compiled():
-    c = contract()
+    c = codec.contract()
     assert c.fallbacks == {}
-    assert set(c.codecs) == set(FRAME_TYPES)
+    assert set(c.codecs) == set(codec.FRAME_TYPES)
 
 
 def test_a_spec_must_name_the_dataclass_fields_in_order():
     with pytest.raises(TypeError, match="spec fields"):
-        FrameSpec(DspControl, ())
+        FrameSpec(codec.DspControl, ())
     with pytest.raises(TypeError, match="spec fields"):
-        FrameSpec(Encoders, SPEC_BY_TYPE[JointTorques].fields)
+        FrameSpec(codec.Encoders, SPEC_BY_TYPE[codec.JointTorques].fields)
 
 
 def test_the_codec_generates_no_code():
@@ -258,7 +235,7 @@ def test_the_codec_generates_no_code():
     assert "exec(" not in source and "compile(" not in source
 
 
-@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@pytest.mark.parametrize("frame_type", codec.FRAME_TYPES, ids=lambda t: t.MESSAGE)
 @examples(300)
 def test_fast_pack_gives_cantools_strict_bytes(frame_type, max_examples: int) -> None:
     """Frames built from in-range signal values pack to cantools' strict bytes."""
@@ -266,14 +243,14 @@ def test_fast_pack_gives_cantools_strict_bytes(frame_type, max_examples: int) ->
     @settings(max_examples=max_examples, deadline=None)  # a busy machine must not fail it
     @given(data=st.data(), counter=counter)
     def check(data, counter) -> None:
-        c = contract()
+        c = codec.contract()
         message = c.by_name[frame_type.MESSAGE]
         spec = SPEC_BY_TYPE[frame_type]
         values = {
             n: data.draw(_in_range(message.get_signal_by_name(n)), label=n) for n in spec.signals
         }
-        frame = frame_from_values(spec, values, counter)
-        sender = Sender(SENDER_OF[frame_type])
+        frame = codec.frame_from_values(spec, values, counter)
+        sender = codec.Sender(SENDER_OF[frame_type])
         raw = c.codecs[frame_type].pack(frame, counter, sender)
         fast = _with_crc(c, message.frame_id, raw.to_bytes(message.length, "little"))
         signals = values | {"E2E_CRC": 0, "E2E_Counter": counter}
@@ -284,7 +261,7 @@ def test_fast_pack_gives_cantools_strict_bytes(frame_type, max_examples: int) ->
     check()
 
 
-@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@pytest.mark.parametrize("frame_type", codec.FRAME_TYPES, ids=lambda t: t.MESSAGE)
 @examples(300)
 def test_fast_unpack_gives_the_oracles_frame(frame_type, max_examples: int) -> None:
     """Random payloads decode to the oracle's frame, types included, or fail alike."""
@@ -292,7 +269,7 @@ def test_fast_unpack_gives_the_oracles_frame(frame_type, max_examples: int) -> N
     @settings(max_examples=max_examples, deadline=None)  # a busy machine must not fail it
     @given(data=st.data())
     def check(data) -> None:
-        c = contract()
+        c = codec.contract()
         message = c.by_name[frame_type.MESSAGE]
         payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
         x, n = int.from_bytes(payload, "little"), payload[1] & 0xF
@@ -314,31 +291,33 @@ anything = st.one_of(
 )
 small_int = st.integers(-(2**20), 2**20)
 FRAMES = {
-    ActuatorCommand: st.builds(
-        ActuatorCommand, st.tuples(anything, anything), st.tuples(small_int, small_int)
+    codec.ActuatorCommand: st.builds(
+        codec.ActuatorCommand, st.tuples(anything, anything), st.tuples(small_int, small_int)
     ),
-    Encoders: st.builds(
-        Encoders, st.tuples(anything.map(lambda v: v * 5), anything.map(lambda v: v * 5)), small_int
-    ),
-    JointTorques: st.builds(
-        JointTorques,
-        st.tuples(anything, anything),
-        st.integers(0, 15).map(SensorStatus),
+    codec.Encoders: st.builds(
+        codec.Encoders,
+        st.tuples(anything.map(lambda v: v * 5), anything.map(lambda v: v * 5)),
         small_int,
     ),
-    DspStatus: st.builds(
-        DspStatus,
-        st.sampled_from(list(DspState)),
-        st.integers(0, 31).map(Fault),
+    codec.JointTorques: st.builds(
+        codec.JointTorques,
+        st.tuples(anything, anything),
+        st.integers(0, 15).map(codec.SensorStatus),
+        small_int,
+    ),
+    codec.DspStatus: st.builds(
+        codec.DspStatus,
+        st.sampled_from(list(codec.DspState)),
+        st.integers(0, 31).map(codec.Fault),
         st.integers(0, 2**20),
         small_int,
         st.integers(-(2**20), 2**20),
     ),
-    DspControl: st.builds(DspControl, st.sampled_from(list(DspRequest))),
+    codec.DspControl: st.builds(codec.DspControl, st.sampled_from(list(codec.DspRequest))),
 }
 
 
-@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@pytest.mark.parametrize("frame_type", codec.FRAME_TYPES, ids=lambda t: t.MESSAGE)
 @examples(300)
 def test_sender_matches_its_cantools_path(frame_type, max_examples: int) -> None:
     """Same bytes and clamp counts as the cantools path, for any frame, in range or not."""
@@ -348,7 +327,7 @@ def test_sender_matches_its_cantools_path(frame_type, max_examples: int) -> None
     def check(data, forced) -> None:
         frame = data.draw(FRAMES[frame_type])
         node = SENDER_OF[frame_type]
-        fast, ref = Sender(node), Sender(node, oracle=True)
+        fast, ref = codec.Sender(node), codec.Sender(node, oracle=True)
         for _ in range(2):  # the second frame checks the counters advance alike
             a = fast.encode(frame, counter=forced)
             b = ref.encode(frame, counter=forced)
@@ -360,7 +339,7 @@ def test_sender_matches_its_cantools_path(frame_type, max_examples: int) -> None
     check()
 
 
-@pytest.mark.parametrize("frame_type", FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@pytest.mark.parametrize("frame_type", codec.FRAME_TYPES, ids=lambda t: t.MESSAGE)
 @examples(300)
 def test_receiver_matches_its_cantools_path(frame_type, max_examples: int) -> None:
     """Random frames (valid CRC, any counter sequence) are classified and decoded alike."""
@@ -368,11 +347,11 @@ def test_receiver_matches_its_cantools_path(frame_type, max_examples: int) -> No
     @settings(max_examples=max_examples)
     @given(data=st.data())
     def check(data) -> None:
-        c = contract()
+        c = codec.contract()
         message = c.by_name[frame_type.MESSAGE]
         node = RECEIVER_OF[frame_type]
-        fast = Receiver(node, max_counter_gap=data.draw(st.integers(1, 4)))
-        ref = Receiver(node, max_counter_gap=fast.max_counter_gap, oracle=True)
+        fast = codec.Receiver(node, max_counter_gap=data.draw(st.integers(1, 4)))
+        ref = codec.Receiver(node, max_counter_gap=fast.max_counter_gap, oracle=True)
         payloads = st.binary(min_size=message.length, max_size=message.length)
         for _ in range(data.draw(st.integers(1, 6))):
             payload = data.draw(payloads)
@@ -392,27 +371,31 @@ def test_receiver_matches_its_cantools_path(frame_type, max_examples: int) -> No
 def test_sender_exceptions_and_partial_clamps_match_cantools():
     """Bad input raises what it raised before, after the same clamp counts."""
     cases = [
-        ("HOST", ActuatorCommand((5000.0, math.nan))),  # clamp, then round(nan): ValueError
-        ("HOST", ActuatorCommand((math.nan, 5000.0))),
-        ("HOST", DspControl(16)),  # wider than the 4-bit signal: OverflowError
-        ("HOST", DspControl(-1)),
-        ("FINGER_DSP", Encoders((0.0, 0.0), 3.5)),  # float & int: TypeError
-        ("FINGER_DSP", DspStatus(99, Fault.NONE, 0, 0, 0)),
+        ("HOST", codec.ActuatorCommand((5000.0, math.nan))),  # clamp, then round(nan): ValueError
+        ("HOST", codec.ActuatorCommand((math.nan, 5000.0))),
+        ("HOST", codec.DspControl(16)),  # wider than the 4-bit signal: OverflowError
+        ("HOST", codec.DspControl(-1)),
+        ("FINGER_DSP", codec.Encoders((0.0, 0.0), 3.5)),  # float & int: TypeError
+        ("FINGER_DSP", codec.DspStatus(99, codec.Fault.NONE, 0, 0, 0)),
     ]
     for node, frame in cases:
-        fast, ref = Sender(node), Sender(node, oracle=True)
+        fast, ref = codec.Sender(node), codec.Sender(node, oracle=True)
         with pytest.raises(Exception) as a:
             fast.encode(frame)
         with pytest.raises(Exception) as b:
             ref.encode(frame)
         assert type(a.value) is type(b.value), frame
         assert fast.clamped == ref.clamped, frame
-    for send in (Sender("HOST").encode, Sender("HOST", oracle=True).encode):
+    for send in (codec.Sender("HOST").encode, codec.Sender("HOST", oracle=True).encode):
         with pytest.raises(TypeError):
-            send(DspControl(DspRequest.ENABLE), counter=3.5)
+            send(codec.DspControl(codec.DspRequest.ENABLE), counter=3.5)
     # Inside the raw width but outside the DBC range passes silently, as in cantools.
-    odd = DspStatus(5, Fault.NONE, 0, 0, 0)
-    assert Sender("FINGER_DSP").encode(odd).equals(Sender("FINGER_DSP", oracle=True).encode(odd))
+    odd = codec.DspStatus(5, codec.Fault.NONE, 0, 0, 0)
+    assert (
+        codec.Sender("FINGER_DSP")
+        .encode(odd)
+        .equals(codec.Sender("FINGER_DSP", oracle=True).encode(odd))
+    )
 
 
 def test_numpy_scalars_encode_like_python_numbers():
@@ -422,22 +405,24 @@ def test_numpy_scalars_encode_like_python_numbers():
     cases = [
         (
             "HOST",
-            ActuatorCommand((np.float64(1.25), np.float32(-3.5)), (np.int64(1), 0)),
-            ActuatorCommand((1.25, -3.5), (1, 0)),
+            codec.ActuatorCommand((np.float64(1.25), np.float32(-3.5)), (np.int64(1), 0)),
+            codec.ActuatorCommand((1.25, -3.5), (1, 0)),
         ),
         (
             "FINGER_DSP",
-            Encoders((np.float64(7.0005), np.float64(9000.0)), np.int64(9)),
-            Encoders((7.0005, 9000.0), 9),
+            codec.Encoders((np.float64(7.0005), np.float64(9000.0)), np.int64(9)),
+            codec.Encoders((7.0005, 9000.0), 9),
         ),
         (
             "FINGER_DSP",
-            DspStatus(DspState.READY, Fault.NONE, np.int64(70000), np.int64(3), np.int64(5)),
-            DspStatus(DspState.READY, Fault.NONE, 70000, 3, 5),
+            codec.DspStatus(
+                codec.DspState.READY, codec.Fault.NONE, np.int64(70000), np.int64(3), np.int64(5)
+            ),
+            codec.DspStatus(codec.DspState.READY, codec.Fault.NONE, 70000, 3, 5),
         ),
     ]
     for node, np_frame, py_frame in cases:
-        fast, ref = Sender(node), Sender(node, oracle=True)
+        fast, ref = codec.Sender(node), codec.Sender(node, oracle=True)
         a = fast.encode(np_frame, counter=np.int64(19))
         b = ref.encode(py_frame, counter=19)
         assert a.equals(b)
@@ -463,7 +448,7 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
     message = cantools.database.load_string(_GENERIC_DBC, strict=True).get_message_by_name(
         "GENERIC"
     )
-    lays = {s.name: signal_layout(s) for s in message.signals}
+    lays = {s.name: codec.signal_layout(s) for s in message.signals}
     names = list(lays)
     maps = {
         "Offset": scalar("Offset", "Offset", Rule.CLAMP, float),
@@ -471,8 +456,8 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
         "SignedInt": scalar("SignedInt", "SignedInt", Rule.EXACT, int),
         "Wide": scalar("Wide", "Wide", Rule.CLAMP, float),
     }
-    packs = {n: _field_pack(maps[n], (lays[n],)) for n in names}
-    unpacks = {n: _field_unpack(maps[n], (lays[n],), 8) for n in names}
+    packs = {n: codec._field_pack(maps[n], (lays[n],)) for n in names}
+    unpacks = {n: codec._field_unpack(maps[n], (lays[n],), 8) for n in names}
 
     class Counter:
         clamped = 0
@@ -502,7 +487,7 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
     assert Counter.clamped == 0
     with pytest.raises(OverflowError):
         packs["SignedInt"](Counter, 64)
-    pair_pack = _field_pack(
+    pair_pack = codec._field_pack(
         pair("p", ("Offset", "Negative"), Rule.CLAMP), (lays["Offset"], lays["Negative"])
     )
     assert pair_pack(Counter, (5000.0, -5000.0)) == packs["Offset"](Counter, 1947.5) | packs[
@@ -527,13 +512,13 @@ def test_field_codecs_match_cantools_for_offsets_negative_scales_and_wide_signal
 def test_unsupported_features_are_refused_not_mispacked(signal, reason):
     dbc = f'VERSION ""\nBU_: A B\nBO_ 100 M: 8 A\n{signal}\n'
     message = cantools.database.load_string(dbc, strict=False).get_message_by_name("M")
-    with pytest.raises(Unsupported, match=reason):
-        message_layouts(message)
+    with pytest.raises(codec.Unsupported, match=reason):
+        codec.message_layouts(message)
 
 
 def test_unsupported_message_falls_back_to_cantools(tmp_path):
     """A big-endian torque leaves ACTUATOR_CMD on cantools; nothing else changes."""
-    text = DBC_PATH.read_text()
+    text = codec.DBC_PATH.read_text()
     path = tmp_path / "big_endian.dbc"
     path.write_text(
         text.replace(
@@ -541,20 +526,20 @@ def test_unsupported_message_falls_back_to_cantools(tmp_path):
             'SG_ Torque1 : 23|16@0- (0.05,0) [-1600|1600] "N.mm" FINGER_DSP',
         )
     )
-    c = Contract(path)
+    c = codec.Contract(path)
     assert set(c.fallbacks) == {"ACTUATOR_CMD"}
     assert "big-endian" in c.fallbacks["ACTUATOR_CMD"]
-    assert ActuatorCommand not in c.codecs and Encoders in c.codecs
-    s, ref = Sender("HOST", c), Sender("HOST", c, oracle=True)
-    r = Receiver("FINGER_DSP", c)
+    assert codec.ActuatorCommand not in c.codecs and codec.Encoders in c.codecs
+    s, ref = codec.Sender("HOST", c), codec.Sender("HOST", c, oracle=True)
+    r = codec.Receiver("FINGER_DSP", c)
     for t1, t2 in [(1.0, -2.0), (5000.0, 3.3), (-1600.0, 1599.975)]:
-        frame = ActuatorCommand((t1, t2), (1, 0))
+        frame = codec.ActuatorCommand((t1, t2), (1, 0))
         msg = s.encode(frame)
         assert msg.equals(ref.encode(frame))
         message = c.by_name["ACTUATOR_CMD"]
         assert message.decode(bytes(msg.data))["Torque1"] == min(t1, 1600.0)
         rx = r.receive(msg)
-        assert rx.check is Check.OK and rx.frame.torque_nmm[1] == pytest.approx(t2, abs=0.025)
+        assert rx.check is codec.Check.OK and rx.frame.torque_nmm[1] == pytest.approx(t2, abs=0.025)
     assert s.clamped == ref.clamped == 1
 
 
@@ -564,12 +549,14 @@ def test_in_process_bus_talks_to_python_cans_virtual_bus_and_copies():
     fast = open_bus(BusSpec("virtual", "copy-test"))
     assert isinstance(fast, InProcessBus)
     with fast, can.Bus(interface="virtual", channel="copy-test", ignore_config=True) as plain:
-        msg = Sender("HOST").encode(ActuatorCommand((1.0, 2.0)))
+        msg = codec.Sender("HOST").encode(codec.ActuatorCommand((1.0, 2.0)))
         fast.send(msg)
         msg.data[2] ^= 0xFF  # the sender's object changes after sending...
         got = plain.recv(1.0)
         assert got is not None and got.is_rx and got.arbitration_id == msg.arbitration_id
-        assert Receiver("FINGER_DSP").receive(got).check is Check.OK  # ...the copy does not
-        plain.send(Sender("FINGER_DSP").encode(Encoders((3.0, 4.0), 0)))
+        assert (
+            codec.Receiver("FINGER_DSP").receive(got).check is codec.Check.OK
+        )  # ...the copy does not
+        plain.send(codec.Sender("FINGER_DSP").encode(codec.Encoders((3.0, 4.0), 0)))
         back = fast.recv(1.0)
-        assert back is not None and Receiver("HOST").receive(back).check is Check.OK
+        assert back is not None and codec.Receiver("HOST").receive(back).check is codec.Check.OK

@@ -15,14 +15,7 @@ from firmware_emulator import plant, sensors
 from firmware_emulator.dsp import Dsp, DspConfig
 from firmware_emulator.params import FIRST_PLANT, PlantParams, load_plant_params, merged
 from firmware_emulator.plant import PlantState, initial_state, step
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    DspControl,
-    DspRequest,
-    JointTorques,
-    Receiver,
-    Sender,
-)
+from hil_bench.bus import codec
 from hil_bench.core.transmission import joint_to_actuator_torque
 
 DT = 0.001
@@ -315,16 +308,16 @@ def _answers(delay: int) -> list[tuple[float, float]]:
         update={"sensors": PlantParams().sensors.model_copy(update={"delay_cycles": delay})}
     )
     dsp = Dsp(params, DspConfig(boot_ms=0), seed=5, mode="lockstep", initial_joint_deg=(0.0, 20.0))
-    host, rx = Sender("HOST"), Receiver("HOST", max_counter_gap=3)
-    out = dsp.on_time(0) + dsp.on_frame(host.encode(DspControl(DspRequest.ENABLE)), 0)
+    host, rx = codec.Sender("HOST"), codec.Receiver("HOST", max_counter_gap=3)
+    out = dsp.on_time(0) + dsp.on_frame(host.encode(codec.DspControl(codec.DspRequest.ENABLE)), 0)
     now = 0
     for k in range(50):
         now += 1_000_000
-        out += dsp.on_frame(host.encode(ActuatorCommand((-80.0 - k, 80.0 + k))), now)
+        out += dsp.on_frame(host.encode(codec.ActuatorCommand((-80.0 - k, 80.0 + k))), now)
     torques = []
     for msg in out:
         frame = rx.receive(msg).frame
-        if isinstance(frame, JointTorques):
+        if isinstance(frame, codec.JointTorques):
             torques.append(frame.torque_nmm)
     return torques
 

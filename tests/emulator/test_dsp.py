@@ -8,33 +8,21 @@ from hypothesis import strategies as st
 
 from firmware_emulator.dsp import Dsp, DspConfig
 from firmware_emulator.params import PlantParams
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspControl,
-    DspRequest,
-    DspState,
-    DspStatus,
-    Encoders,
-    Fault,
-    JointTorques,
-    Sender,
-    contract,
-)
+from hil_bench.bus import codec
 
 
 def statuses(rx):
-    return [r.frame for r in rx if isinstance(r.frame, DspStatus)]
+    return [r.frame for r in rx if isinstance(r.frame, codec.DspStatus)]
 
 
 def boot_and_enable(bench):
     rx = []
     for _ in range(25):
         rx += bench.step()
-    assert bench.dsp.state is DspState.READY
-    bench.send(bench.sender.encode(DspControl(DspRequest.ENABLE)))
+    assert bench.dsp.state is codec.DspState.READY
+    bench.send(bench.sender.encode(codec.DspControl(codec.DspRequest.ENABLE)))
     rx += bench.step()
-    assert bench.dsp.state is DspState.ENABLED
+    assert bench.dsp.state is codec.DspState.ENABLED
     return rx
 
 
@@ -43,9 +31,9 @@ def test_boot_ready_enabled_and_heartbeat_every_10_ms(bench):
     for _ in range(100):
         rx += bench.step()
     st = statuses(rx)
-    assert st[0].state is DspState.BOOT
-    assert st[-1].state is DspState.READY
-    assert [s for s in st if s.state is DspState.BOOT]
+    assert st[0].state is codec.DspState.BOOT
+    assert st[-1].state is codec.DspState.READY
+    assert [s for s in st if s.state is codec.DspState.BOOT]
     assert 9 <= len(st) <= 11  # 100 ms of heartbeats at 10 ms, plus one on the state change
 
 
@@ -54,14 +42,14 @@ def test_motors_produce_torque_only_when_enabled(bench):
         bench.step()
     start = bench.dsp.plant_state.joint_deg
     for _ in range(50):  # READY: commands are answered but not applied
-        bench.send(bench.sender.encode(ActuatorCommand((-200.0, 200.0))))
+        bench.send(bench.sender.encode(codec.ActuatorCommand((-200.0, 200.0))))
         bench.step()
     ready_move = bench.dsp.plant_state.joint_deg[1] - start[1]
-    bench.send(bench.sender.encode(DspControl(DspRequest.ENABLE)))
+    bench.send(bench.sender.encode(codec.DspControl(codec.DspRequest.ENABLE)))
     bench.step()
     mid = bench.dsp.plant_state.joint_deg
     for _ in range(50):
-        bench.send(bench.sender.encode(ActuatorCommand((-200.0, 200.0))))
+        bench.send(bench.sender.encode(codec.ActuatorCommand((-200.0, 200.0))))
         bench.step()
     enabled_move = bench.dsp.plant_state.joint_deg[1] - mid[1]
     assert enabled_move > 1.0
@@ -71,14 +59,14 @@ def test_motors_produce_torque_only_when_enabled(bench):
 def test_every_valid_command_is_answered_with_its_counter(bench):
     boot_and_enable(bench)
     for _ in range(40):
-        msg = bench.sender.encode(ActuatorCommand((0.0, 40.0)))
+        msg = bench.sender.encode(codec.ActuatorCommand((0.0, 40.0)))
         rx = bench.step()
-        enc = [r.frame for r in rx if isinstance(r.frame, Encoders)]
-        trq = [r.frame for r in rx if isinstance(r.frame, JointTorques)]
+        enc = [r.frame for r in rx if isinstance(r.frame, codec.Encoders)]
+        trq = [r.frame for r in rx if isinstance(r.frame, codec.JointTorques)]
         bench.send(msg)
         rx = bench.step()
-        enc = [r.frame for r in rx if isinstance(r.frame, Encoders)]
-        trq = [r.frame for r in rx if isinstance(r.frame, JointTorques)]
+        enc = [r.frame for r in rx if isinstance(r.frame, codec.Encoders)]
+        trq = [r.frame for r in rx if isinstance(r.frame, codec.JointTorques)]
         assert len(enc) == 1 and len(trq) == 1
         assert enc[0].cmd_counter == trq[0].cmd_counter == msg.data[1] & 0xF
 
@@ -86,45 +74,45 @@ def test_every_valid_command_is_answered_with_its_counter(bench):
 def test_watchdog_trips_on_time_and_disables_motors(bench):
     boot_and_enable(bench)
     for _ in range(5):
-        bench.send(bench.sender.encode(ActuatorCommand((0.0, 40.0))))
+        bench.send(bench.sender.encode(codec.ActuatorCommand((0.0, 40.0))))
         bench.step()
     # stop commanding: 10 ms watchdog; at +10 ms still enabled, at +11 ms in FAULT
     for _ in range(9):
         bench.step()
-    assert bench.dsp.state is DspState.ENABLED
+    assert bench.dsp.state is codec.DspState.ENABLED
     rx = bench.step(1.0) + bench.step(1.0)
-    assert bench.dsp.state is DspState.FAULT
-    assert bench.dsp.faults & Fault.WATCHDOG
+    assert bench.dsp.state is codec.DspState.FAULT
+    assert bench.dsp.faults & codec.Fault.WATCHDOG
     st = statuses(rx)
-    assert st and st[-1].state is DspState.FAULT and st[-1].faults & Fault.WATCHDOG
+    assert st and st[-1].state is codec.DspState.FAULT and st[-1].faults & codec.Fault.WATCHDOG
     # no torque in FAULT even when commands resume
     assert not bench.dsp.enabled
     # reset fault -> READY, fault bits cleared
-    bench.send(bench.sender.encode(DspControl(DspRequest.RESET_FAULT)))
+    bench.send(bench.sender.encode(codec.DspControl(codec.DspRequest.RESET_FAULT)))
     bench.step()
-    assert bench.dsp.state is DspState.READY and bench.dsp.faults == Fault.NONE
+    assert bench.dsp.state is codec.DspState.READY and bench.dsp.faults == codec.Fault.NONE
 
 
 def test_watchdog_configurable(bench):
     bench.dsp.config = DspConfig(watchdog_ms=3.0)
     boot_and_enable(bench)
-    bench.send(bench.sender.encode(ActuatorCommand((0.0, 0.0))))
+    bench.send(bench.sender.encode(codec.ActuatorCommand((0.0, 0.0))))
     bench.step()
     bench.step(), bench.step()
-    assert bench.dsp.state is DspState.ENABLED
+    assert bench.dsp.state is codec.DspState.ENABLED
     bench.step(), bench.step()
-    assert bench.dsp.state is DspState.FAULT
+    assert bench.dsp.state is codec.DspState.FAULT
 
 
 def test_e2e_rejections_are_counted_and_invalid_commands_let_the_watchdog_trip(bench):
     boot_and_enable(bench)
     for _ in range(15):
-        msg = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+        msg = bench.sender.encode(codec.ActuatorCommand((0.0, 10.0)))
         bad = bytearray(msg.data)
         bad[3] ^= 0x10  # corrupt a byte: the CRC fails
         bench.send(can.Message(arbitration_id=msg.arbitration_id, data=bad, is_extended_id=False))
         bench.step()
-    assert bench.dsp.state is DspState.FAULT and bench.dsp.faults & Fault.WATCHDOG
+    assert bench.dsp.state is codec.DspState.FAULT and bench.dsp.faults & codec.Fault.WATCHDOG
     assert bench.dsp.counters.rejected_by["bad_crc"] == 15
     status = statuses(bench.step(10.0))[-1]
     assert status.rejected_frames == 15
@@ -132,7 +120,7 @@ def test_e2e_rejections_are_counted_and_invalid_commands_let_the_watchdog_trip(b
 
 def test_repeated_counter_wrong_dlc_unknown_id_rejected(bench):
     boot_and_enable(bench)
-    msg = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+    msg = bench.sender.encode(codec.ActuatorCommand((0.0, 10.0)))
     bench.send(msg)
     bench.send(msg)  # repeated counter
     bench.send(
@@ -149,7 +137,7 @@ def test_flood_of_garbage_does_not_stop_valid_commands(bench):
     boot_and_enable(bench)
     answered = 0
     for k in range(50):
-        valid = bench.sender.encode(ActuatorCommand((0.0, 10.0)))
+        valid = bench.sender.encode(codec.ActuatorCommand((0.0, 10.0)))
         for j in range(20):  # 20 garbage frames per valid command
             if j % 2:  # unknown identifiers
                 bench.send(
@@ -163,17 +151,17 @@ def test_flood_of_garbage_does_not_stop_valid_commands(bench):
                 )
         bench.send(valid)
         rx = bench.step()
-        answered += sum(isinstance(r.frame, Encoders) for r in rx)
+        answered += sum(isinstance(r.frame, codec.Encoders) for r in rx)
     assert answered == 50
-    assert bench.dsp.state is DspState.ENABLED
+    assert bench.dsp.state is codec.DspState.ENABLED
     assert bench.dsp.counters.rejected == 50 * 20
 
 
-HOST_IDS = contract().sent_by("HOST")
-DSP_IDS = contract().sent_by("FINGER_DSP")
-DSP_CONTROL_ID = contract().frame_id(DspControl)
-VALID_COMMAND = Sender("HOST").encode(ActuatorCommand((0.0, 10.0)))
-VALID_ENABLE = Sender("HOST").encode(DspControl(DspRequest.ENABLE))
+HOST_IDS = codec.contract().sent_by("HOST")
+DSP_IDS = codec.contract().sent_by("FINGER_DSP")
+DSP_CONTROL_ID = codec.contract().frame_id(codec.DspControl)
+VALID_COMMAND = codec.Sender("HOST").encode(codec.ActuatorCommand((0.0, 10.0)))
+VALID_ENABLE = codec.Sender("HOST").encode(codec.DspControl(codec.DspRequest.ENABLE))
 
 
 @settings(max_examples=300, deadline=None)
@@ -189,7 +177,7 @@ def test_random_frames_are_each_rejected_or_handled_never_lost(arb_id, payload):
     (a command applied, a control request answered). Nothing else, and no exception."""
     dsp = Dsp(PlantParams(), DspConfig(boot_ms=0), mode="lockstep")
     dsp.on_time(0)
-    assert dsp.state is DspState.READY
+    assert dsp.state is codec.DspState.READY
     msg = can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
     out = dsp.on_frame(msg, 1000)
     c = dsp.counters
@@ -202,7 +190,7 @@ def test_random_frames_are_each_rejected_or_handled_never_lost(arb_id, payload):
     elif c.rejected == 0:  # a host frame that passed DLC, CRC and counter checks
         assert c.commands_applied == 1 or (arb_id == DSP_CONTROL_ID and len(out) >= 1)
     else:
-        assert c.commands_applied == 0 and dsp.state is DspState.READY
+        assert c.commands_applied == 0 and dsp.state is codec.DspState.READY
 
 
 def _stream(seed):
@@ -213,14 +201,14 @@ def _stream(seed):
         mode="lockstep",
         initial_joint_deg=(0.0, 20.0),
     )
-    s = Sender("HOST")
+    s = codec.Sender("HOST")
     out = []
     now = 0
     out += dsp.on_time(now)
-    out += dsp.on_frame(s.encode(DspControl(DspRequest.ENABLE)), now)
+    out += dsp.on_frame(s.encode(codec.DspControl(codec.DspRequest.ENABLE)), now)
     for k in range(300):
         now += 1_000_000
-        out += dsp.on_frame(s.encode(ActuatorCommand((-60.0 + k * 0.1, 60.0))), now)
+        out += dsp.on_frame(s.encode(codec.ActuatorCommand((-60.0 + k * 0.1, 60.0))), now)
     return [bytes(m.data) for m in out]
 
 
@@ -233,14 +221,14 @@ def test_same_seed_identical_sensor_streams_different_seed_differs():
 def test_dsp_reset_goes_back_to_boot(bench):
     boot_and_enable(bench)
     bench.dsp.reset(bench.clock.now_ns())
-    assert bench.dsp.state is DspState.BOOT
+    assert bench.dsp.state is codec.DspState.BOOT
     for _ in range(25):
         bench.step()
-    assert bench.dsp.state is DspState.READY
+    assert bench.dsp.state is codec.DspState.READY
 
 
 def test_receiver_check_counts_host_side(bench):
     rx = []
     for _ in range(30):
         rx += bench.step()
-    assert all(r.check is Check.OK for r in rx)
+    assert all(r.check is codec.Check.OK for r in rx)

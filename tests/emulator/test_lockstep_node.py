@@ -16,15 +16,7 @@ from firmware_emulator.dsp import Dsp, DspConfig
 from firmware_emulator.lockstep import CommandClock, LockstepNode
 from firmware_emulator.node import EmulatorNode
 from firmware_emulator.params import PlantParams
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    DspControl,
-    DspRequest,
-    DspState,
-    Encoders,
-    Receiver,
-    Sender,
-)
+from hil_bench.bus import codec
 from hil_bench.core.clock import Clock, SimClock
 
 MS = 1_000_000
@@ -33,19 +25,19 @@ MS = 1_000_000
 class Host:
     def __init__(self, bus: can.BusABC, node: EmulatorNode, wall: SimClock) -> None:
         self.bus, self.node, self.wall = bus, node, wall
-        self.sender = Sender("HOST")
-        self.receiver = Receiver("HOST", max_counter_gap=3)
+        self.sender = codec.Sender("HOST")
+        self.receiver = codec.Receiver("HOST", max_counter_gap=3)
         self.answers = 0
 
     def send(self, msg: can.Message) -> None:
         self.bus.send(msg)
         self.node.service()
         while (m := self.bus.recv(0.0)) is not None:
-            if isinstance(self.receiver.receive(m).frame, Encoders):
+            if isinstance(self.receiver.receive(m).frame, codec.Encoders):
                 self.answers += 1
 
     def command(self, *, corrupt: bool = False) -> None:
-        msg = self.sender.encode(ActuatorCommand((0.0, 0.0)))
+        msg = self.sender.encode(codec.ActuatorCommand((0.0, 0.0)))
         if corrupt:
             msg.data[0] ^= 0xFF  # a wrong CRC: a command slot, but no valid command
         self.send(msg)
@@ -54,8 +46,8 @@ class Host:
         self.wall.advance(30 * MS)  # boot (20 ms) on the process's own clock
         self.node.service()
         self.command()  # the prime
-        self.send(self.sender.encode(DspControl(DspRequest.ENABLE)))
-        assert self.node.dsp.state is DspState.ENABLED
+        self.send(self.sender.encode(codec.DspControl(codec.DspRequest.ENABLE)))
+        assert self.node.dsp.state is codec.DspState.ENABLED
 
 
 def make(node_for: str) -> Iterator[Host]:
@@ -91,9 +83,9 @@ def test_a_host_pausing_between_cycles_trips_nothing(host: Host) -> None:
         host.command()
     host.wall.advance(500 * MS)  # the host's process pauses: 50 watchdogs of wall time
     host.node.service()
-    assert host.node.dsp.state is DspState.ENABLED
+    assert host.node.dsp.state is codec.DspState.ENABLED
     host.command()
-    assert host.node.dsp.state is DspState.ENABLED
+    assert host.node.dsp.state is codec.DspState.ENABLED
     assert host.answers == 7  # the prime and six commands, each answered
 
 
@@ -120,7 +112,7 @@ def test_enabling_on_a_slow_machine_does_not_trip_the_watchdog() -> None:
         host.enable()
         for _ in range(5):
             host.command()
-        assert dsp.state is DspState.ENABLED
+        assert dsp.state is codec.DspState.ENABLED
         assert host.answers == 6
 
 
@@ -131,7 +123,7 @@ def test_the_same_pause_trips_a_dsp_on_its_wall_clock(wall_host: Host) -> None:
     host.command()
     host.wall.advance(500 * MS)
     host.node.service()
-    assert host.node.dsp.state is DspState.FAULT
+    assert host.node.dsp.state is codec.DspState.FAULT
 
 
 def test_invalid_commands_advance_simulated_time_until_the_watchdog_trips(host: Host) -> None:
@@ -139,9 +131,9 @@ def test_invalid_commands_advance_simulated_time_until_the_watchdog_trips(host: 
     host.command()
     for _ in range(10):  # 10 ms of simulated time without a valid command: not yet
         host.command(corrupt=True)
-    assert host.node.dsp.state is DspState.ENABLED
+    assert host.node.dsp.state is codec.DspState.ENABLED
     host.command(corrupt=True)  # 11 ms > the 10 ms watchdog
-    assert host.node.dsp.state is DspState.FAULT
+    assert host.node.dsp.state is codec.DspState.FAULT
     assert "no valid command for 11.0 ms" in host.node.dsp.events[-1].detail
 
 
@@ -162,14 +154,14 @@ def test_when_the_host_is_gone_the_watchdog_runs_on_the_wall_clock_again(host: H
     host.node.host_gone()  # the emulator was told to stop while ENABLED
     host.wall.advance(11 * MS)
     host.node.service()
-    assert host.node.dsp.state is DspState.FAULT
+    assert host.node.dsp.state is codec.DspState.FAULT
 
 
 def test_after_disable_the_clock_is_the_wall_clock(host: Host) -> None:
     host.enable()
     host.command()
-    host.send(host.sender.encode(DspControl(DspRequest.DISABLE)))
-    assert host.node.dsp.state is DspState.READY
+    host.send(host.sender.encode(codec.DspControl(codec.DspRequest.DISABLE)))
+    assert host.node.dsp.state is codec.DspState.READY
     assert not host.node.command_clock.driven
     t0 = host.node.clock.now_ns()
     host.wall.advance(7 * MS)

@@ -19,15 +19,7 @@ from firmware_emulator.dsp import Dsp, DspConfig
 from firmware_emulator.faults import EmulatorFaults
 from firmware_emulator.params import PlantParams
 from firmware_emulator.sensors import SensorSample, output_noise_sigma_nmm
-from hil_bench.bus.codec import (
-    ActuatorCommand,
-    Check,
-    DspState,
-    Encoders,
-    Receiver,
-    Sender,
-    SensorStatus,
-)
+from hil_bench.bus import codec
 from hil_bench.checks.plausibility import Monitor, PlausibilityParams
 from hil_bench.control import Measurement, Phase, Reference
 from hil_bench.core.clock import SimClock
@@ -290,8 +282,8 @@ class Wire:
         inner = can.Bus(interface="virtual", channel=channel, ignore_config=True)
         self.bus = FaultBus(inner, list(enumerate(faults)), self.clock, 1000, seed)
         self.bus.arm(0)
-        self.dsp_tx = Sender("FINGER_DSP")
-        self.host_tx = Sender("HOST")
+        self.dsp_tx = codec.Sender("FINGER_DSP")
+        self.host_tx = codec.Sender("HOST")
 
     def close(self) -> None:
         self.bus.shutdown()
@@ -301,7 +293,7 @@ class Wire:
         """One encoder frame per ms from the DSP; what the host receives each time."""
         got: list[can.Message] = []
         for i in range(n):
-            self.dsp_bus.send(self.dsp_tx.encode(Encoders((float(i), 0.0), i & 0xF)))
+            self.dsp_bus.send(self.dsp_tx.encode(codec.Encoders((float(i), 0.0), i & 0xF)))
             got += self.host_drain()
             self.clock.advance(MS)
         return got
@@ -315,7 +307,7 @@ class Wire:
     def to_dsp(self, n: int = 1) -> list[can.Message]:
         got: list[can.Message] = []
         for _ in range(n):
-            self.bus.send(self.host_tx.encode(ActuatorCommand((1.0, 2.0))))
+            self.bus.send(self.host_tx.encode(codec.ActuatorCommand((1.0, 2.0))))
             while (m := self.dsp_bus.recv(0.0)) is not None:
                 got.append(m)
             self.clock.advance(MS)
@@ -336,8 +328,8 @@ def wire() -> Iterator[Any]:
         w.close()
 
 
-def checks(msgs: list[can.Message], node: str = "HOST") -> list[Check]:
-    rx = Receiver(node, max_counter_gap=3 if node == "HOST" else 1)
+def checks(msgs: list[can.Message], node: str = "HOST") -> list[codec.Check]:
+    rx = codec.Receiver(node, max_counter_gap=3 if node == "HOST" else 1)
     return [rx.receive(m).check for m in msgs]
 
 
@@ -360,42 +352,45 @@ def test_drop_percent_is_seeded(wire):
 
 def test_delay_releases_on_the_runners_clock(wire):
     w = wire(spec(kind="bus_delay", delay_ms=2.5, duration_s=0.001))
-    w.dsp_bus.send(w.dsp_tx.encode(Encoders((1.0, 0.0), 0)))
+    w.dsp_bus.send(w.dsp_tx.encode(codec.Encoders((1.0, 0.0), 0)))
     assert w.host_drain() == []
     w.clock.advance(2 * MS)
     assert w.host_drain() == []
     w.clock.advance(MS)
     (m,) = w.host_drain()
-    assert checks([m]) == [Check.OK]
+    assert checks([m]) == [codec.Check.OK]
 
 
 def test_duplicate_reorder_corrupt_wrong_dlc_stale_counter(wire):
     assert checks(wire(spec(kind="bus_duplicate", count=2)).to_host(3)) == [
-        Check.OK,
-        Check.REPEATED_COUNTER,
-        Check.OK,
-        Check.REPEATED_COUNTER,
-        Check.OK,
+        codec.Check.OK,
+        codec.Check.REPEATED_COUNTER,
+        codec.Check.OK,
+        codec.Check.REPEATED_COUNTER,
+        codec.Check.OK,
     ]
     got = wire(spec(kind="bus_reorder")).to_host(4)
-    assert [Receiver("HOST").receive(m).frame.cmd_counter for m in got] == [1, 0, 3, 2]
-    assert checks(wire(spec(kind="bus_corrupt", count=1)).to_host(2)) == [Check.BAD_CRC, Check.OK]
+    assert [codec.Receiver("HOST").receive(m).frame.cmd_counter for m in got] == [1, 0, 3, 2]
+    assert checks(wire(spec(kind="bus_corrupt", count=1)).to_host(2)) == [
+        codec.Check.BAD_CRC,
+        codec.Check.OK,
+    ]
     got = wire(spec(kind="bus_wrong_dlc", dlc=6, count=1)).to_host(2)
-    assert len(got[0].data) == 6 and checks(got) == [Check.BAD_DLC, Check.OK]
+    assert len(got[0].data) == 6 and checks(got) == [codec.Check.BAD_DLC, codec.Check.OK]
     # the counter sticks at the last one before the fault; the CRC stays valid
     got = wire(spec(kind="bus_stale_counter", at_s=0.002, count=2)).to_host(5)
     assert checks(got) == [
-        Check.OK,
-        Check.OK,
-        Check.REPEATED_COUNTER,
-        Check.REPEATED_COUNTER,
-        Check.OK,
+        codec.Check.OK,
+        codec.Check.OK,
+        codec.Check.REPEATED_COUNTER,
+        codec.Check.REPEATED_COUNTER,
+        codec.Check.OK,
     ]
 
 
 def test_to_dsp_direction_and_silence(wire):
     w = wire(spec(kind="bus_corrupt", direction="to_dsp", count=1))
-    assert checks(w.to_dsp(2), "FINGER_DSP") == [Check.BAD_CRC, Check.OK]
+    assert checks(w.to_dsp(2), "FINGER_DSP") == [codec.Check.BAD_CRC, codec.Check.OK]
     w = wire(spec(kind="bus_silence", duration_s=0.003))
     assert len(w.to_dsp(5)) == 2 and len(w.to_host(5)) == 5  # silence over after 3 ms
     w = wire(spec(kind="bus_silence", duration_s=0.003))
@@ -407,7 +402,7 @@ def test_flood_rate_on_both_sides(wire):
     got = w.to_host(12)
     flood = [m for m in got if m.arbitration_id == 0x7F0]
     assert len(flood) == 50 and len(got) - len(flood) == 12
-    assert set(checks(flood)) == {Check.UNKNOWN_ID}
+    assert set(checks(flood)) == {codec.Check.UNKNOWN_ID}
     dsp_side = []
     while (m := w.dsp_bus.recv(0.0)) is not None:
         dsp_side.append(m)
@@ -483,7 +478,7 @@ def test_frozen_and_stuck_hold_their_first_value_and_noise_is_seeded():
 
 def test_firmware_and_plant_faults_apply_and_revert_on_time():
     dsp = _dsp()
-    dsp.state = DspState.ENABLED
+    dsp.state = codec.DspState.ENABLED
     plate0 = dsp.plant_params.plate
     friction0 = dsp.plant_params.actuator2.coulomb_friction_nmm
     faults = EmulatorFaults(
@@ -506,7 +501,7 @@ def test_firmware_and_plant_faults_apply_and_revert_on_time():
     assert dsp.config.watchdog_ms == 10.0 and dsp.plant_params.plate == plate0
     assert dsp.plant_params.actuator2.coulomb_friction_nmm == 2 * friction0  # no end
     out = dsp.time_hook(4 * MS)
-    assert dsp.state is DspState.FAULT and out  # the FAULT status frame goes out
+    assert dsp.state is codec.DspState.FAULT and out  # the FAULT status frame goes out
 
 
 # -- plausibility -------------------------------------------------------------------------
@@ -523,7 +518,7 @@ def _meas(e: tuple[float, float], t: tuple[float, float] = (0.0, 40.0)) -> Measu
 
 
 def _feed(m: Monitor, cycle: int, e: tuple[float, float], **kw: Any) -> list[str]:
-    names = [n for n, _ in m.check(_meas(e, **kw), e, SensorStatus.OK, cycle, 40.0)]
+    names = [n for n, _ in m.check(_meas(e, **kw), e, codec.SensorStatus.OK, cycle, 40.0)]
     if not names:
         m.accept(e, cycle)
     return names
