@@ -99,6 +99,7 @@ def test_plain_scenarios_have_no_detections():
         assert rep.frames.missing == 0 and rep.injected_faults == []
 
 
+@pytest.mark.slow  # three full runs of the drop scenario
 def test_random_drops_are_deterministic_for_a_seed_and_change_with_it():
     path = SC / "fault_bus_drop.yaml"
     a = run_scenario(load_scenario(path), quick()).report
