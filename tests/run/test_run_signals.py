@@ -33,9 +33,11 @@ LONG = ["--set", "duration_s=600", "--set", "expect.switch=null"]
 SIGNALS = [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)]
 
 
-def signals(quick: signal.Signals) -> pytest.MarkDecorator:
+def signals(quick: signal.Signals | None) -> pytest.MarkDecorator:
     """Every signal in the whole suite; only ``quick`` in the inner loop (``-m "not slow"``):
-    one handler serves all three, and each case starts a bench of its own."""
+    one handler serves all three, and each case starts a bench of its own. ``None``: the
+    phase's benches start more processes (a child emulator, a recording writer), too
+    long for the inner loop."""
     return pytest.mark.parametrize(
         ("signum", "code"),
         [
@@ -169,7 +171,7 @@ def _isolation() -> str | None:
 
 
 @pytest.mark.isolated
-@signals(quick=signal.SIGTERM)
+@signals(quick=None)
 def test_signal_while_the_child_emulator_starts_disables_and_stops_it(tmp_path, signum, code):
     """``--emulator process`` in a private namespace (the bench's own, not ``--isolate``,
     so the signal reaches the run itself): the child has just been started."""
@@ -201,7 +203,7 @@ def test_signal_while_the_child_emulator_starts_disables_and_stops_it(tmp_path, 
     assert r.report["timing"]["cycles"] == 0
 
 
-@signals(quick=signal.SIGINT)
+@signals(quick=None)
 def test_a_signal_to_the_group_in_realtime_keeps_the_recording_from_the_writer_process(
     tmp_path, signum, code
 ):
