@@ -13,6 +13,7 @@ import math
 import random
 
 import pytest
+from budgets import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -110,21 +111,26 @@ def test_gravity_alone_does_not_trigger_the_switch() -> None:
     assert not events
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1))
-def test_noise_around_the_threshold_switches_exactly_once(seed: int) -> None:
-    # A slow rise 15 → 45 N·mm, then sitting on the 30 N·mm threshold, all with noise in
-    # [−10, +10] N·mm (a fifth of the samples exactly at ±10, the worst case).
-    rng = random.Random(seed)
-    base = [15.0 + 30.0 * k / 100 for k in range(100)] + [30.0] * 500
-    noise = [
-        rng.choice((-10.0, 10.0)) if rng.random() < 0.2 else rng.uniform(-10.0, 10.0) for _ in base
-    ]
-    torques = [b + n for b, n in zip(base, noise, strict=True)]
-    _, outputs, events, _ = run(HYBRID, torques)
-    assert len(kinds(events, "switch")) == 1
-    assert not kinds(events, "contact_loss")
-    assert outputs[-1].modes[1] is Mode.TORQUE
+@examples(60)
+def test_noise_around_the_threshold_switches_exactly_once(max_examples: int) -> None:
+    @settings(max_examples=max_examples, deadline=None)
+    @given(st.integers(0, 2**32 - 1))
+    def check(seed: int) -> None:
+        # A slow rise 15 → 45 N·mm, then sitting on the 30 N·mm threshold, all with noise in
+        # [−10, +10] N·mm (a fifth of the samples exactly at ±10, the worst case).
+        rng = random.Random(seed)
+        base = [15.0 + 30.0 * k / 100 for k in range(100)] + [30.0] * 500
+        noise = [
+            rng.choice((-10.0, 10.0)) if rng.random() < 0.2 else rng.uniform(-10.0, 10.0)
+            for _ in base
+        ]
+        torques = [b + n for b, n in zip(base, noise, strict=True)]
+        _, outputs, events, _ = run(HYBRID, torques)
+        assert len(kinds(events, "switch")) == 1
+        assert not kinds(events, "contact_loss")
+        assert outputs[-1].modes[1] is Mode.TORQUE
+
+    check()
 
 
 def test_whole_joint_switches_both_dofs_on_flexion_contact() -> None:
@@ -227,77 +233,72 @@ angles2 = st.floats(0.0, 90.0)
 speeds = st.floats(-200.0, 200.0)
 
 
-@settings(max_examples=300, deadline=None)
-@given(
-    theta=st.tuples(angles1, angles2),
-    prev_offset=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
-    vel=st.tuples(speeds, speeds),
-    ref_pos=st.tuples(angles1, angles2),
-    ref_vel=st.tuples(speeds, speeds),
-    text=st.tuples(st.floats(-500.0, 500.0), st.floats(30.001, 999.0)),
-    interp=st.booleans(),
-    selection=st.booleans(),
-    friction=st.booleans(),
-    per_actuator=st.booleans(),
-)
-def test_switching_is_bumpless_for_any_state(
-    theta: tuple[float, float],
-    prev_offset: tuple[float, float],
-    vel: tuple[float, float],
-    ref_pos: tuple[float, float],
-    ref_vel: tuple[float, float],
-    text: tuple[float, float],
-    interp: bool,
-    selection: bool,
-    friction: bool,
-    per_actuator: bool,
-) -> None:
-    ingredients = {
-        "torque_interpolation": interp,
-        "selection": selection,
-        "friction_compensation": friction,
-        "per_actuator_mapping": per_actuator,
-        "handover": True,
-    }
-    p = load_controller_params({"ingredients": ingredients})
-    # Identical but for a threshold this torque never reaches: the position-only command.
-    p_pos = load_controller_params(
-        {"ingredients": ingredients, "contact": {"threshold_nmm": 1000.0}}
+@examples(300)
+def test_switching_is_bumpless_for_any_state(max_examples: int) -> None:
+    @settings(max_examples=max_examples, deadline=None)
+    @given(
+        theta=st.tuples(angles1, angles2),
+        prev_offset=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
+        vel=st.tuples(speeds, speeds),
+        ref_pos=st.tuples(angles1, angles2),
+        ref_vel=st.tuples(speeds, speeds),
+        text=st.tuples(st.floats(-500.0, 500.0), st.floats(30.001, 999.0)),
+        interp=st.booleans(),
+        selection=st.booleans(),
+        friction=st.booleans(),
+        per_actuator=st.booleans(),
     )
-    m = meas(p, theta, text)
-    state = dataclasses.replace(
-        initial_state(p, m),
-        prev_joint_deg=(theta[0] - prev_offset[0], theta[1] - prev_offset[1]),
-        velocity_deg_s=vel,
-    )
-    r = Reference(T0, ref_pos, ref_vel)
-    _, out, events = step(state, m, r, DT, p)
-    _, out_pos, events_pos = step(state, m, r, DT, p_pos)
-    assert [e.dof for e in kinds(list(events), "switch")] == (
-        ["flexion"] if selection else ["abduction", "flexion"]
-    )
-    assert not kinds(list(events_pos), "switch")
-    for j in range(2):
-        jump = abs(out.joint_nmm[j] - out_pos.joint_nmm[j])
-        if out.modes[j] is Mode.TORQUE:
-            integral_step = p.gains.kfi_per_sample * (
-                out.torque_desired_nmm[j] - out.torque_external_nmm[j]
-            )
-            assert jump <= abs(integral_step) + 1e-9 * (1.0 + abs(out_pos.joint_nmm[j]))
-            if interp:  # T_d starts at the torque measured at the switch: no step at all
-                assert jump <= 1e-9 * (1.0 + abs(out_pos.joint_nmm[j]))
-        elif per_actuator and friction:
-            # The staying DoF keeps its law, but its per-actuator SNRF stops seeing the
-            # switched DoF's velocity error (tanh is 1-Lipschitz and bounded by 1).
-            act = p.actuators
-            u_ms_sum = abs(act.actuator1_us_pos_nmm) + abs(act.actuator2_us_pos_nmm) + 1.0
-            de_switched = ref_vel[1 - j] - out.velocity_deg_s[1 - j]
-            a = shape_s_per_deg(p.gains.snrf_shape_s_per_rad)
-            assert jump <= u_ms_sum * min(2.0, a * abs(de_switched)) + 1e-9
-            if ref_vel[j] == out.velocity_deg_s[j]:  # the realistic case: staying DoF at rest
-                assert jump <= abs(act.actuator2_us_pos_nmm - act.actuator1_us_pos_nmm) + 1e-9
-        else:
-            assert out.joint_nmm[j] == out_pos.joint_nmm[j]
+    def check(
+        theta, prev_offset, vel, ref_pos, ref_vel, text, interp, selection, friction, per_actuator
+    ) -> None:
+        ingredients = {
+            "torque_interpolation": interp,
+            "selection": selection,
+            "friction_compensation": friction,
+            "per_actuator_mapping": per_actuator,
+            "handover": True,
+        }
+        p = load_controller_params({"ingredients": ingredients})
+        # Identical but for a threshold this torque never reaches: the position-only command.
+        p_pos = load_controller_params(
+            {"ingredients": ingredients, "contact": {"threshold_nmm": 1000.0}}
+        )
+        m = meas(p, theta, text)
+        state = dataclasses.replace(
+            initial_state(p, m),
+            prev_joint_deg=(theta[0] - prev_offset[0], theta[1] - prev_offset[1]),
+            velocity_deg_s=vel,
+        )
+        r = Reference(T0, ref_pos, ref_vel)
+        _, out, events = step(state, m, r, DT, p)
+        _, out_pos, events_pos = step(state, m, r, DT, p_pos)
+        assert [e.dof for e in kinds(list(events), "switch")] == (
+            ["flexion"] if selection else ["abduction", "flexion"]
+        )
+        assert not kinds(list(events_pos), "switch")
+        for j in range(2):
+            jump = abs(out.joint_nmm[j] - out_pos.joint_nmm[j])
+            if out.modes[j] is Mode.TORQUE:
+                integral_step = p.gains.kfi_per_sample * (
+                    out.torque_desired_nmm[j] - out.torque_external_nmm[j]
+                )
+                assert jump <= abs(integral_step) + 1e-9 * (1.0 + abs(out_pos.joint_nmm[j]))
+                if interp:  # T_d starts at the torque measured at the switch: no step at all
+                    assert jump <= 1e-9 * (1.0 + abs(out_pos.joint_nmm[j]))
+            elif per_actuator and friction:
+                # The staying DoF keeps its law, but its per-actuator SNRF stops seeing the
+                # switched DoF's velocity error (tanh is 1-Lipschitz and bounded by 1).
+                act = p.actuators
+                u_ms_sum = abs(act.actuator1_us_pos_nmm) + abs(act.actuator2_us_pos_nmm) + 1.0
+                de_switched = ref_vel[1 - j] - out.velocity_deg_s[1 - j]
+                a = shape_s_per_deg(p.gains.snrf_shape_s_per_rad)
+                assert jump <= u_ms_sum * min(2.0, a * abs(de_switched)) + 1e-9
+                if ref_vel[j] == out.velocity_deg_s[j]:  # the realistic case: staying DoF at rest
+                    assert jump <= abs(act.actuator2_us_pos_nmm - act.actuator1_us_pos_nmm) + 1e-9
+            else:
+                assert out.joint_nmm[j] == out_pos.joint_nmm[j]
+
+    check()
 
 
 def test_without_handover_the_switch_drops_the_position_output() -> None:

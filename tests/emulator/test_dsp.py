@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import can
+from budgets import examples
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -164,33 +165,38 @@ VALID_COMMAND = codec.Sender("HOST").encode(codec.ActuatorCommand((0.0, 10.0)))
 VALID_ENABLE = codec.Sender("HOST").encode(codec.DspControl(codec.DspRequest.ENABLE))
 
 
-@settings(max_examples=300, deadline=None)
-@given(
-    st.one_of(st.sampled_from(sorted(HOST_IDS | DSP_IDS)), st.integers(0, 0x7FF)),
-    st.binary(max_size=8),
-)
-@example(VALID_COMMAND.arbitration_id, bytes(VALID_COMMAND.data))
-@example(VALID_ENABLE.arbitration_id, bytes(VALID_ENABLE.data))
-def test_random_frames_are_each_rejected_or_handled_never_lost(arb_id, payload):
+@examples(300)
+def test_random_frames_are_each_rejected_or_handled_never_lost(max_examples: int) -> None:
     """Every frame is accounted for: its own frames echoed back are ignored, unknown ids
     and damaged host frames are rejected with a reason, a valid host frame is handled
     (a command applied, a control request answered). Nothing else, and no exception."""
-    dsp = Dsp(PlantParams(), DspConfig(boot_ms=0), mode="lockstep")
-    dsp.on_time(0)
-    assert dsp.state is codec.DspState.READY
-    msg = can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
-    out = dsp.on_frame(msg, 1000)
-    c = dsp.counters
-    assert sum(c.rejected_by.values()) == c.rejected <= 1
-    assert all(m.arbitration_id in DSP_IDS for m in out)
-    if arb_id in DSP_IDS:
-        assert (c.rejected, c.commands_applied, out) == (0, 0, [])
-    elif arb_id not in HOST_IDS:
-        assert c.rejected_by == {"unknown_id": 1} and c.commands_applied == 0 and out == []
-    elif c.rejected == 0:  # a host frame that passed DLC, CRC and counter checks
-        assert c.commands_applied == 1 or (arb_id == DSP_CONTROL_ID and len(out) >= 1)
-    else:
-        assert c.commands_applied == 0 and dsp.state is codec.DspState.READY
+
+    @settings(max_examples=max_examples, deadline=None)
+    @given(
+        st.one_of(st.sampled_from(sorted(HOST_IDS | DSP_IDS)), st.integers(0, 0x7FF)),
+        st.binary(max_size=8),
+    )
+    @example(VALID_COMMAND.arbitration_id, bytes(VALID_COMMAND.data))
+    @example(VALID_ENABLE.arbitration_id, bytes(VALID_ENABLE.data))
+    def check(arb_id, payload) -> None:
+        dsp = Dsp(PlantParams(), DspConfig(boot_ms=0), mode="lockstep")
+        dsp.on_time(0)
+        assert dsp.state is codec.DspState.READY
+        msg = can.Message(arbitration_id=arb_id, data=payload, is_extended_id=False)
+        out = dsp.on_frame(msg, 1000)
+        c = dsp.counters
+        assert sum(c.rejected_by.values()) == c.rejected <= 1
+        assert all(m.arbitration_id in DSP_IDS for m in out)
+        if arb_id in DSP_IDS:
+            assert (c.rejected, c.commands_applied, out) == (0, 0, [])
+        elif arb_id not in HOST_IDS:
+            assert c.rejected_by == {"unknown_id": 1} and c.commands_applied == 0 and out == []
+        elif c.rejected == 0:  # a host frame that passed DLC, CRC and counter checks
+            assert c.commands_applied == 1 or (arb_id == DSP_CONTROL_ID and len(out) >= 1)
+        else:
+            assert c.commands_applied == 0 and dsp.state is codec.DspState.READY
+
+    check()
 
 
 def _stream(seed):
