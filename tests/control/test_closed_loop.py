@@ -18,16 +18,7 @@ import pytest
 
 from firmware_emulator import plant, sensors
 from firmware_emulator.params import FIRST_PLANT, PlantParams, load_plant_params, merged
-from hil_bench.control import (
-    ControlEvent,
-    ControllerParams,
-    ControlOutput,
-    Measurement,
-    Mode,
-    Reference,
-    initial_state,
-    step,
-)
+from hil_bench import control
 from hil_bench.control.conventional import conventional_params
 from hil_bench.core.transmission import actuator_to_joint_angle
 
@@ -45,10 +36,10 @@ class Trace:
     t_s: list[float] = field(default_factory=list)
     joint_deg: list[tuple[float, float]] = field(default_factory=list)
     contact_nmm: list[float] = field(default_factory=list)  # the plant's true plate torque
-    outputs: list[ControlOutput] = field(default_factory=list)
-    events: list[ControlEvent] = field(default_factory=list)
+    outputs: list[control.ControlOutput] = field(default_factory=list)
+    events: list[control.ControlEvent] = field(default_factory=list)
 
-    def switches(self) -> list[ControlEvent]:
+    def switches(self) -> list[control.ControlEvent]:
         return [e for e in self.events if e.kind == "switch"]
 
     def switch_t_s(self) -> float:
@@ -75,13 +66,13 @@ class Trace:
         return math.sqrt(sum(q[0] ** 2 for q in self.joint_deg) / len(self.joint_deg))
 
 
-def reference(t_s: float) -> Reference:
+def reference(t_s: float) -> control.Reference:
     flex = min(END_DEG, SPEED_DEG_S * t_s)
-    return Reference(t_s, (0.0, flex), (0.0, SPEED_DEG_S if flex < END_DEG else 0.0))
+    return control.Reference(t_s, (0.0, flex), (0.0, SPEED_DEG_S if flex < END_DEG else 0.0))
 
 
 def run(
-    cp: ControllerParams,
+    cp: control.ControllerParams,
     pp: PlantParams | None = None,
     seed: int = SEED,
     duration_s: float = DURATION_S,
@@ -96,10 +87,12 @@ def run(
     for k in range(round(duration_s / DT_S)):
         t_s = k * DT_S
         sample, chain = sensors.read(ps, noise.next_pair(sigma), pp.sensors, chain, DT_S)
-        m = Measurement(actuator_to_joint_angle(sample.actuator_deg), sample.joint_torque_nmm)
+        m = control.Measurement(
+            actuator_to_joint_angle(sample.actuator_deg), sample.joint_torque_nmm
+        )
         if cs is None:
-            cs = initial_state(cp, m)
-        cs, out, events = step(cs, m, reference(t_s), DT_S, cp)
+            cs = control.initial_state(cp, m)
+        cs, out, events = control.step(cs, m, reference(t_s), DT_S, cp)
         trace.t_s.append(t_s)
         trace.joint_deg.append(ps.joint_deg)
         trace.contact_nmm.append(ps.contact_nmm)
@@ -111,7 +104,7 @@ def run(
 
 @cache
 def hybrid_trace() -> Trace:
-    return run(ControllerParams())
+    return run(control.ControllerParams())
 
 
 @cache
@@ -146,7 +139,7 @@ def test_hybrid_switches_once_near_the_papers_contact_time() -> None:
     assert sw.t_s == pytest.approx(1.3, abs=0.05)  # 26° at 20 deg/s
     assert sw.torque_nmm >= 30.0
     assert [e.kind for e in tr.events] == ["switch"]  # no contact loss, no saturation
-    assert all(o.modes[0] is Mode.POSITION for o in tr.outputs)
+    assert all(o.modes[0] is control.Mode.POSITION for o in tr.outputs)
 
 
 def test_hybrid_reaches_the_target_within_0p3_s_and_stays() -> None:
@@ -177,13 +170,13 @@ def test_conventional_controller_runs_the_same_experiment() -> None:
     print(summary("hybrid", hybrid_trace()))
     assert [e.dof for e in tr.switches()] == ["abduction", "flexion"]
     assert tr.switch_t_s() == pytest.approx(1.3, abs=0.05)
-    assert all(o.modes == (Mode.TORQUE, Mode.TORQUE) for o in tr.outputs[-100:])
+    assert all(o.modes == (control.Mode.TORQUE, control.Mode.TORQUE) for o in tr.outputs[-100:])
     assert all(math.isfinite(c) for c in tr.contact_nmm)
     assert not [e for e in tr.events if e.kind == "contact_loss"]
 
 
 def test_lock_step_run_is_repeatable() -> None:
-    again = run(ControllerParams())
+    again = run(control.ControllerParams())
     first = hybrid_trace()
     assert again.events == first.events
     assert again.joint_deg == first.joint_deg
@@ -193,12 +186,12 @@ def test_lock_step_run_is_repeatable() -> None:
 def test_bouncing_contact_is_detected_and_does_not_wind_into_the_stop() -> None:
     # docs/design.md §4: with little plate damping the seed's gains bounce off the plate.
     pp = load_plant_params(merged(FIRST_PLANT, {"plate": {"damping_nmm_s_per_deg": 2.0}}))
-    tr = run(ControllerParams(), pp, duration_s=3.0)
+    tr = run(control.ControllerParams(), pp, duration_s=3.0)
     losses = [e for e in tr.events if e.kind == "contact_loss"]
     assert [e.dof for e in losses] == ["flexion"]
     t_loss = losses[0].t_s
     after = [q for t, q in zip(tr.t_s, tr.joint_deg, strict=True) if t >= t_loss]
-    assert all(o.modes == (Mode.POSITION, Mode.POSITION) for o in tr.outputs[-500:])
+    assert all(o.modes == (control.Mode.POSITION, control.Mode.POSITION) for o in tr.outputs[-500:])
     # Holding where contact was lost, not wound into the 90° stop or back onto the plate.
     assert max(q[1] for q in after[200:]) < 26.0
     assert max(q[1] for q in after[200:]) - min(q[1] for q in after[200:]) < 0.5

@@ -162,18 +162,15 @@ def test_process_placement_refuses_the_in_process_virtual_bus(tmp_path):
         run_scenario(sc, quick(emulator="process", out_dir=tmp_path))
 
 
-def test_unknown_bus_is_exit_2(tmp_path):
-    res = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "--interface",
-            "nosuchbus",
-        ],
+def run_paper_cli(out: Path, *args: str):
+    """``hil-bench run`` on the paper scenario, in-process, writing under ``out``."""
+    return CliRunner().invoke(
+        main, ["run", str(SC / "glass_plate_contact.yaml"), "--out", str(out), *args]
     )
+
+
+def test_unknown_bus_is_exit_2(tmp_path):
+    res = run_paper_cli(tmp_path, "--interface", "nosuchbus")
     assert res.exit_code == 2
     assert "nosuchbus" in res.output and "Traceback" not in res.output
 
@@ -183,37 +180,14 @@ def test_udp_multicast_outside_a_namespace_is_refused(tmp_path):
 
     if in_private_netns():
         pytest.skip("already inside a private network namespace")
-    res = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "--interface",
-            "udp_multicast",
-        ],
-    )
+    res = run_paper_cli(tmp_path, "--interface", "udp_multicast")
     assert res.exit_code == 2 and "private network namespace" in res.output
 
 
 def test_cli_run_exit_codes(tmp_path):
-    ok = CliRunner().invoke(
-        main, ["run", str(SC / "glass_plate_contact.yaml"), "--out", str(tmp_path), "-q"]
-    )
+    ok = run_paper_cli(tmp_path, "-q")
     assert ok.exit_code == 0, ok.output
-    bad = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "-q",
-            "--set",
-            "expect.tracking.joint1_position_rmse_deg=0.0001",
-        ],
-    )
+    bad = run_paper_cli(tmp_path, "-q", "--set", "expect.tracking.joint1_position_rmse_deg=0.0001")
     assert bad.exit_code == 1
     assert "FAIL" in bad.output
 
