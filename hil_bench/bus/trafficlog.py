@@ -34,6 +34,17 @@ DEFAULT_CHANNEL = "can0"
 _Item = tuple[can.Message, bool, float]
 
 
+def logged_channel(path: Path, channel: str) -> str | None:
+    """The channel as the log's format can store it. BLF numbers a channel from its name's
+    trailing digits (python-can's ``channel2int``) in an unsigned 16-bit field: a name whose
+    digits do not fit (a virtual bus's random hex) is logged as the writer's default
+    channel, or every frame would fail."""
+    number = can.util.channel2int(channel)
+    if path.suffix == ".blf" and number is not None and not 0 <= number <= 0xFFFF:
+        return None
+    return channel
+
+
 def dbc_bitrate() -> int:
     """The contract's bit rate (the DBC's ``Baudrate`` attribute), 1 Mbit/s without one."""
     dbc = contract().db.dbc
@@ -89,6 +100,7 @@ class TrafficLog:
         self.path = path
         self.epoch_s = epoch_s
         self.channel = channel
+        self._log_channel = logged_channel(path, channel)
         self.timeline = WireTimeline(wire_bitrate) if wire_bitrate else None
         self.count = 0
         self.error: BaseException | None = None  # the first write failure, for the report
@@ -104,6 +116,7 @@ class TrafficLog:
     def set_bus(self, *, channel: str, wire_bitrate: int | None) -> None:
         """The bus actually opened; call before the first ``add``."""
         self.channel = channel or DEFAULT_CHANNEL
+        self._log_channel = logged_channel(self.path, self.channel)
         self.timeline = WireTimeline(wire_bitrate) if wire_bitrate else None
 
     def add(self, msg: can.Message, *, is_rx: bool, t_s: float) -> None:
@@ -137,7 +150,7 @@ class TrafficLog:
                         dlc=msg.dlc,
                         data=msg.data,
                         is_rx=is_rx,
-                        channel=self.channel,
+                        channel=self._log_channel,
                     )
                 )
             except OSError as exc:  # disk full, I/O error: stop writing, the report says so

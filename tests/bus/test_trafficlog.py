@@ -11,7 +11,7 @@ import pytest
 from hil_bench.bus.busload import frame_bits
 from hil_bench.bus.codec import DspControl, DspRequest, Receiver, contract
 from hil_bench.bus.open import BusSpec
-from hil_bench.bus.trafficlog import WireTimeline
+from hil_bench.bus.trafficlog import TrafficLog, WireTimeline
 from hil_bench.run.runner import RunOptions, run_scenario
 from hil_bench.scenario.schema import load_scenario
 
@@ -88,3 +88,19 @@ def test_enable_comes_after_the_priming_command_and_its_answers(named_bus_run):
     answers = frames[prime + 1 : enable]
     assert answers and all(m.arbitration_id not in host_ids for m in answers)
     assert frames[enable].timestamp > max(m.timestamp for m in answers) > frames[prime].timestamp
+
+
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
+def test_a_channel_name_ending_in_a_large_number_is_logged(tmp_path, suffix):
+    """Regression: BLF numbers a channel from its name's trailing digits (an unsigned
+    16-bit); a virtual bus's random name (``hil-bench-…7848814``) failed every frame."""
+    log = TrafficLog(tmp_path / f"traffic{suffix}", epoch_s=0.0)
+    log.set_bus(channel="hil-bench-d939a7848814", wire_bitrate=None)
+    log.add(
+        can.Message(arbitration_id=0x100, data=bytes(6), is_extended_id=False),
+        is_rx=False,
+        t_s=0.001,
+    )
+    log.close()
+    assert log.error is None, log.error
+    assert len(list(can.LogReader(str(tmp_path / f"traffic{suffix}")))) == 1
