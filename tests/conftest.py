@@ -9,6 +9,7 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import settings
 
 from firmware_emulator.dsp import Dsp, DspConfig
 from firmware_emulator.node import EmulatorNode
@@ -17,6 +18,11 @@ from hil_bench.bus.codec import Receiver, Sender
 from hil_bench.core.clock import SimClock
 
 pytest_plugins = ["pytester"]
+
+# No per-example deadline: a busy machine (a CPU hog on both cores) must not fail a
+# property on its wall-clock time; explicit settings in a test still override the rest.
+settings.register_profile("hil-bench", deadline=None)
+settings.load_profile("hil-bench")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
