@@ -26,19 +26,23 @@ def quick(**kw):
     return RunOptions(recording=False, handle_sigint=False, **kw)
 
 
+@pytest.fixture(scope="module")
+def paper_report():
+    """One lock-step run of the paper scenario as shipped, for the tests that compare to it."""
+    return run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
-def test_every_shipped_scenario_smoke_runs(path):
-    r = run_scenario(load_scenario(path), quick(duration_s=0.3))
-    rep = r.report
+def test_every_shipped_scenario_smoke_runs(path, shipped_run):
+    rep = shipped_run(path).report
     assert rep.shortened and not rep.aborted, rep.abort_reason
-    assert rep.timing.cycles == 300 or rep.stop_reason != "end of scenario"
+    assert rep.timing.cycles == 600 or rep.stop_reason != "end of scenario"
     assert rep.stop.motors_disabled is True
 
 
-def test_paper_scenario_passes_and_is_deterministic():
-    sc = load_scenario(SC / "glass_plate_contact.yaml")
-    a = run_scenario(sc, quick()).report
-    b = run_scenario(sc, quick()).report
+def test_paper_scenario_passes_and_is_deterministic(paper_report):
+    a = paper_report
+    b = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
     assert a.passed, [c for c in a.checks if not c.passed]
     assert a.metrics == b.metrics
     assert a.switch.events == b.switch.events
@@ -48,8 +52,8 @@ def test_paper_scenario_passes_and_is_deterministic():
     assert c.metrics != a.metrics  # the seed reaches the sensor noise
 
 
-def test_a_changed_gain_changes_the_result():
-    base = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), quick()).report
+def test_a_changed_gain_changes_the_result(paper_report):
+    base = paper_report
     soft = run_scenario(
         load_scenario(SC / "glass_plate_contact.yaml", ["controller.gains.kp_nmm_per_deg=40"]),
         quick(),
@@ -158,18 +162,15 @@ def test_process_placement_refuses_the_in_process_virtual_bus(tmp_path):
         run_scenario(sc, quick(emulator="process", out_dir=tmp_path))
 
 
-def test_unknown_bus_is_exit_2(tmp_path):
-    res = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "--interface",
-            "nosuchbus",
-        ],
+def run_paper_cli(out: Path, *args: str):
+    """``hil-bench run`` on the paper scenario, in-process, writing under ``out``."""
+    return CliRunner().invoke(
+        main, ["run", str(SC / "glass_plate_contact.yaml"), "--out", str(out), *args]
     )
+
+
+def test_unknown_bus_is_exit_2(tmp_path):
+    res = run_paper_cli(tmp_path, "--interface", "nosuchbus")
     assert res.exit_code == 2
     assert "nosuchbus" in res.output and "Traceback" not in res.output
 
@@ -179,37 +180,14 @@ def test_udp_multicast_outside_a_namespace_is_refused(tmp_path):
 
     if in_private_netns():
         pytest.skip("already inside a private network namespace")
-    res = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "--interface",
-            "udp_multicast",
-        ],
-    )
+    res = run_paper_cli(tmp_path, "--interface", "udp_multicast")
     assert res.exit_code == 2 and "private network namespace" in res.output
 
 
 def test_cli_run_exit_codes(tmp_path):
-    ok = CliRunner().invoke(
-        main, ["run", str(SC / "glass_plate_contact.yaml"), "--out", str(tmp_path), "-q"]
-    )
+    ok = run_paper_cli(tmp_path, "-q")
     assert ok.exit_code == 0, ok.output
-    bad = CliRunner().invoke(
-        main,
-        [
-            "run",
-            str(SC / "glass_plate_contact.yaml"),
-            "--out",
-            str(tmp_path),
-            "-q",
-            "--set",
-            "expect.tracking.joint1_position_rmse_deg=0.0001",
-        ],
-    )
+    bad = run_paper_cli(tmp_path, "-q", "--set", "expect.tracking.joint1_position_rmse_deg=0.0001")
     assert bad.exit_code == 1
     assert "FAIL" in bad.output
 
