@@ -269,7 +269,10 @@ def test_realtime_recording_from_the_writer_process_is_complete(tmp_path):
         if not chunk.is_static and not str(chunk.entity_path).startswith("/events"):
             p = str(chunk.entity_path)
             rows[p] = rows.get(p, 0) + chunk.to_record_batch().num_rows
-    assert all(rows.get("/" + e) == r.report.timing.cycles == 400 for e in SERIES), rows
+    # every cycle the run ran; under load real time skips cycles woken a period late, so
+    # the count is the report's, not 400
+    cycles = r.report.timing.cycles
+    assert cycles > 0 and all(rows.get("/" + e) == cycles for e in SERIES), (cycles, rows)
 
 
 def test_the_trace_records_the_commands_sent_after_the_host_limit():
