@@ -131,8 +131,9 @@ class Dsp:
         self._next_status_ns = now_ns + self._heartbeat_ns
         self._last_sample: sensors.SensorSample | None = None
         self._chain = sensors.ChainState()
-        #: Samples taken but not yet reported (plant.sensors.delay_cycles, the host↔DSP delay).
-        self._pending: deque[sensors.SensorSample] = deque()
+        #: Samples taken but not yet reported, with their plant time in ns
+        #: (plant.sensors.delay_cycles, the host↔DSP delay).
+        self._pending: deque[tuple[int, sensors.SensorSample]] = deque()
 
     # -- configuration -------------------------------------------------
     @property
@@ -284,10 +285,21 @@ class Dsp:
             # The answer carries the sample of delay_cycles periods ago (the first one until
             # the pipeline has filled): the latency of the DSP's sensor path.
             pending = self._pending
-            pending.append(sample)
-            while len(pending) > p.delay_cycles + 1:
-                pending.popleft()
-            sample = pending[0]
+            pending.append((self._plant_ns, sample))
+            if self.mode == "lockstep":  # one command, one period of plant time
+                while len(pending) > p.delay_cycles + 1:
+                    pending.popleft()
+            else:
+                # Real time: commands need not come every period (a late or stalled host),
+                # so the delay is a time: the sample nearest delay_cycles periods old. Counted
+                # in answers, the first ones after a pause carried the state from before it,
+                # and then the whole pause's motion in one period.
+                target_ns = self._plant_ns - p.delay_cycles * self._period_ns
+                while len(pending) > 1 and abs(pending[1][0] - target_ns) <= abs(
+                    pending[0][0] - target_ns
+                ):
+                    pending.popleft()
+            sample = pending[0][1]
         self._last_sample = sample
         status = frames.SensorStatus.OK
         if sample.saturated[0]:

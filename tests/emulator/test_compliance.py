@@ -339,3 +339,49 @@ def test_plant_step_stays_pure_with_every_effect_on() -> None:
         b = plant.step(b, (-150.0, 170.0), True, DT, p)
     assert a == b
     assert s0 == initial_state(p, (1.0, 25.0))
+
+
+def test_in_real_time_the_delay_is_a_time_so_a_host_pause_is_not_replayed_in_one_period() -> None:
+    """Regression: counted in answers, the delay made the first answers after a 30 ms
+    pause of the host carry the state from before it, then the pause's whole motion in
+    one period (a velocity spike for the host; under load the DSP tripped on
+    over-torque). The answer carries the sample nearest delay_cycles periods old."""
+    params = PlantParams().model_copy(
+        update={"sensors": PlantParams().sensors.model_copy(update={"delay_cycles": 2})}
+    )
+    dsp = Dsp(
+        params,
+        DspConfig(boot_ms=0, watchdog_ms=100),
+        seed=5,
+        mode="realtime",
+        initial_joint_deg=(0.0, 20.0),
+    )
+    host, rx = codec.Sender("HOST"), codec.Receiver("HOST", max_counter_gap=20)
+    dsp.on_time(0)
+    dsp.on_frame(host.encode(codec.DspControl(codec.DspRequest.ENABLE)), 0)
+    answers: list[tuple[int, float]] = []  # (time of the answer ns, flexion from the encoders)
+
+    def command(now: int) -> None:
+        dsp.on_time(now)
+        for msg in dsp.on_frame(host.encode(codec.ActuatorCommand((-120.0, 120.0))), now):
+            frame = rx.receive(msg).frame
+            if isinstance(frame, codec.Encoders):
+                a1, a2 = frame.actuator_deg
+                answers.append((now, (a2 - a1) / 2.0))  # flexion = (θ2 − θ1) / 2
+
+    period = 1_000_000
+    now = 0
+    for _ in range(20):
+        now += period
+        command(now)
+    for _ in range(30):  # the host pauses 30 ms; the DSP's own clock keeps running
+        now += period
+        dsp.on_time(now)
+    for _ in range(5):
+        now += period
+        command(now)
+    flex = [q for _, q in answers]
+    before, after = flex[19], flex[20:]
+    steps = np.diff(after)
+    assert abs(after[0] - before) > 10 * abs(flex[19] - flex[18])  # the pause's motion, at once
+    assert np.all(np.abs(steps) < 3 * abs(flex[19] - flex[18]) + 1e-3)  # then smooth
