@@ -74,6 +74,7 @@ class ControlLoop:
         rp, rv, tt, stalled = plan.ref_pos, plan.ref_vel, plan.t_s, plan.stalled
         cstate, params, dt_s, stopwatch = plan.state, plan.params, self.period_s, self.stopwatch
         n = plan.cycles
+        stepped = -1  # the last cycle the controller ran: skipped and stalled cycles do not
         for k in range(n):
             deadline, woke = pacer.wait(k)
             w0 = stopwatch()
@@ -99,7 +100,13 @@ class ControlLoop:
             sup.joint_range(meas)
             ref = Reference(tt[k], (rp[k][0], rp[k][1]), (rv[k][0], rv[k][1]))
             c0 = stopwatch()
-            cstate, out, cevents = controller.step(cstate, meas, ref, dt_s, params)
+            # the controller's time step is the time since its last step: after skipped or
+            # stalled cycles a one-period dt would turn the angle moved meanwhile into a
+            # velocity spike, and the D term into a saturated command
+            gap = k - stepped if stepped >= 0 else 1
+            stepped = k
+            step_dt_s = dt_s if gap == 1 else dt_s * gap
+            cstate, out, cevents = controller.step(cstate, meas, ref, step_dt_s, params)
             c1 = stopwatch()
             self.inj.observe(cstate.phase, ref)
             u = sup.limit(*out.actuator_nmm)
