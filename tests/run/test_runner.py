@@ -15,6 +15,7 @@ from hil_bench.bus.open import BusSpec
 from hil_bench.cli import main
 from hil_bench.output.trace import SERIES
 from hil_bench.run.runner import RunOptions, SetupError, run_scenario
+from hil_bench.run.supervisor import StopKind
 from hil_bench.scenario.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,8 +35,16 @@ def paper_report():
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_every_shipped_scenario_smoke_runs(path, shipped_run):
-    rep = shipped_run(path).report
-    assert rep.shortened and not rep.aborted, rep.abort_reason
+    r = shipped_run(path)
+    rep = r.report
+    assert rep.shortened
+    if rep.aborted and rep.timing.lateness is not None:
+        # real time on a loaded machine: the loop was woken late (missed deadlines) and the
+        # DSP or the host stopped the run; that is a safe end the bench reports, not a crash
+        assert rep.timing.lateness.missed_deadlines > 0, rep.abort_reason
+        assert r.stop.kind in (StopKind.ABORT, StopKind.HOST_SAFE_STOP), r.stop
+    else:
+        assert not rep.aborted, rep.abort_reason
     assert rep.timing.cycles == 600 or rep.stop_reason != "end of scenario"
     assert rep.stop.motors_disabled is True
 

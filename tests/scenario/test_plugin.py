@@ -13,6 +13,7 @@ def test_plugin_collects_and_runs_the_shipped_scenarios(pytester):
     res = pytester.runpytest(
         str(ROOT / "scenarios"),
         "--hil-duration=0.05",
+        "--hil-mode=lockstep",  # collection and verdicts, not this machine's load
         f"--hil-out={pytester.path / 'runs'}",
         "-p",
         "no:cacheprovider",
