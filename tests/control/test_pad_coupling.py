@@ -35,6 +35,7 @@ def light_pad() -> str:
     return "plant.plate.tangential_damping_nmm_s_per_deg=1"
 
 
+@pytest.mark.slow
 def test_a_lightly_damped_pad_raises_controller1_joint2_error(light_pad: str) -> None:
     """Less pad damping lets the zero-torque abduction loop hunt more, and the flexion torque
     error grows with it (through the per-actuator friction of the differential)."""
@@ -45,6 +46,7 @@ def test_a_lightly_damped_pad_raises_controller1_joint2_error(light_pad: str) ->
     assert light > stiff, (light, stiff)
 
 
+@pytest.mark.slow
 def test_holding_abduction_in_position_removes_that_part(light_pad: str) -> None:
     """Controller 1 with only the selection matrix added (abduction stays in position control,
     so it does not hunt) has the smaller joint 2 error on the same pad."""

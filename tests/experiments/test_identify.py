@@ -201,6 +201,7 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     load_plant_params(mapping)
 
 
+@pytest.mark.slow
 def test_the_order_of_the_logs_and_the_pauses_between_them_are_no_data(
     truth_logs: list[Path], tmp_path: Path
 ) -> None:
@@ -262,6 +263,7 @@ def test_the_twin_with_the_recording_plant_matches_and_a_wrong_plant_does_not(
         assert wrong.signals[name].nrmse > 5 * same.signals[name].nrmse
 
 
+@pytest.mark.slow
 def test_the_twin_scores_the_model_not_the_recorded_noise(tmp_path: Path) -> None:
     """With the plant that made the recording, the torque error is the sensor noise alone."""
     log, _ = _record("glass_plate_contact", tmp_path, duration_s=3.0)

@@ -46,6 +46,7 @@ def reports() -> list[Report]:
     return out
 
 
+@pytest.mark.slow
 def test_a_report_is_the_same_after_its_json(reports: list[Report]) -> None:
     validator = jsonschema.Draft202012Validator(report_schema())
     for r in reports:
@@ -73,6 +74,7 @@ def _sections(r: Report) -> Iterator[Any]:
     yield from r.injected_faults
 
 
+@pytest.mark.slow
 def test_every_optional_field_is_set_in_some_report(reports: list[Report]) -> None:
     """The round trip proves nothing of a field left at its default everywhere (a field
     ``to_json`` forgot would come back as the default): each is set in one report."""

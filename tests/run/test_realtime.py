@@ -395,6 +395,7 @@ def test_bad_realtime_fields_name_their_key(override, key):
         load_scenario(SC / "glass_plate_contact.yaml", [override])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("unshare") is None, reason="needs unshare (util-linux)")
 def test_cli_rt_require_without_cap_sys_nice_exits_2_with_one_line(tmp_path):
     """Inside a user namespace the kernel refuses SCHED_FIFO: a real refusal, no fake."""

@@ -193,6 +193,7 @@ def test_udp_multicast_outside_a_namespace_is_refused(tmp_path):
     assert res.exit_code == 2 and "private network namespace" in res.output
 
 
+@pytest.mark.slow
 def test_cli_run_exit_codes(tmp_path):
     ok = run_paper_cli(tmp_path, "-q")
     assert ok.exit_code == 0, ok.output

@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = (ROOT / "scenarios" / "glass_plate_contact.yaml").read_text()
 
 
+@pytest.mark.slow
 def test_plugin_collects_and_runs_the_shipped_scenarios(pytester):
     res = pytester.runpytest(
         str(ROOT / "scenarios"),
