@@ -47,6 +47,7 @@ def test_candump_log_decodes_with_cantools_and_matches_the_report(paper_run):
     assert decoded == sent + received
 
 
+@pytest.mark.slow
 def test_cantools_decode_command_reads_the_log(paper_run):
     out, _ = paper_run
     import subprocess

@@ -7,6 +7,7 @@ import sys
 import warnings
 
 import cantools
+import pytest
 
 from hil_bench.bus.busload import cyclic_bus_load, frame_bits
 from hil_bench.bus.codec import DBC_PATH, Contract
@@ -18,6 +19,7 @@ def test_dbc_loads_strictly_without_warnings():
         cantools.database.load_file(str(DBC_PATH), strict=True)
 
 
+@pytest.mark.slow
 def test_cantools_dump_is_clean():
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "dump", str(DBC_PATH)],

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import rerun as rr
 
 from hil_bench.output.trace import SERIES
@@ -14,6 +15,7 @@ from hil_bench.output.trace import SERIES
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_run_leaves_every_artifact_complete_after_the_fast_exit(tmp_path):
     """``entry`` ends with os._exit: the report, the recording (footer) and the traffic
     log must all be flushed and closed before it."""

@@ -226,6 +226,7 @@ def test_the_order_of_the_logs_and_the_pauses_between_them_are_no_data(
         assert y.value == pytest.approx(x.value, rel=1e-4, abs=1e-9, nan_ok=True), x.key
 
 
+@pytest.mark.slow
 def test_a_log_without_motion_names_what_cannot_be_identified(tmp_path: Path) -> None:
     sc = load_scenario(SCEN / "identification_dynamics.yaml")
     hold = sc.model_copy(
@@ -331,6 +332,7 @@ def test_identify_checks_its_output_path_first(
     assert "--out" in res.output
 
 
+@pytest.mark.slow
 def test_twin_command_writes_its_report_and_a_two_root_recording(
     friction_log: Path, tmp_path: Path
 ) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from hil_bench.experiments.sweep import KFI_KEY, Axis, SweepResult
 from hil_bench.output.plots import axis_label, sweep_figure
 
@@ -30,6 +32,7 @@ def test_axis_labels_are_words_with_units():
     assert axis_label("controller.contact.threshold_nmm") == "contact threshold [N·mm]"
 
 
+@pytest.mark.slow
 def test_sweep_map_is_png_and_svg_with_labels_and_the_operating_point(tmp_path):
     result = _result(
         [_axis(KE_KEY, (100.0, 1000.0, 10000.0)), _axis(KFI_KEY, (0.01, 0.1, 1.0))],

@@ -55,6 +55,7 @@ def test_the_forked_writer_records_what_the_thread_writer_records(
     assert files[True] == files[False]
 
 
+@pytest.mark.slow
 def test_a_lockstep_run_leaves_rerun_to_its_writer_process(tmp_path: Path) -> None:
     code = f"""
 import sys

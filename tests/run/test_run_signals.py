@@ -117,6 +117,7 @@ def check_interrupted(r: Signalled, signum: int, code: int) -> None:
     assert rep["events"][-1]["kind"] == "disable"
 
 
+@pytest.mark.slow
 @signals(quick=signal.SIGINT)
 def test_signal_in_the_loop_disables_keeps_report_and_recording(tmp_path, signum, code):
     r = signalled_run(tmp_path, LONG, "running", signum)
@@ -127,6 +128,7 @@ def test_signal_in_the_loop_disables_keeps_report_and_recording(tmp_path, signum
     list(rr.chunk.RrdReader(str(r.run_dir / "trace.rrd")).stream())  # a complete file
 
 
+@pytest.mark.slow
 @signals(quick=signal.SIGTERM)
 def test_signal_while_waiting_for_the_dsp_sends_disable_and_keeps_the_report(
     tmp_path, signum, code
@@ -149,6 +151,7 @@ def test_signal_while_waiting_for_the_dsp_sends_disable_and_keeps_the_report(
     assert r.report["timing"]["cycles"] == 0
 
 
+@pytest.mark.slow
 @signals(quick=signal.SIGHUP)
 def test_signal_while_the_realtime_floor_starts_keeps_the_report(tmp_path, signum, code):
     """The concurrent floor's process starts before the bus is opened, so nothing can be

@@ -106,6 +106,7 @@ def test_recording_and_report_written_and_read_back(tmp_path):
     assert texts >= 2  # enable, disable at least
 
 
+@pytest.mark.slow
 def test_low_damping_plate_is_contact_loss_and_fails_unless_expected():
     path = SC / "low_damping_plate.yaml"
     rep = run_scenario(load_scenario(path), quick()).report
