@@ -103,9 +103,9 @@ class ControlLoop:
             # the controller's time step is the time since its last step: after skipped or
             # stalled cycles a one-period dt would turn the angle moved meanwhile into a
             # velocity spike, and the D term into a saturated command
-            gap = k - stepped if stepped >= 0 else 1
+            # (× 1 is exact, so lock-step stays bit for bit)
+            step_dt_s = dt_s * (k - stepped if stepped >= 0 else 1)
             stepped = k
-            step_dt_s = dt_s if gap == 1 else dt_s * gap
             cstate, out, cevents = controller.step(cstate, meas, ref, step_dt_s, params)
             c1 = stopwatch()
             self.inj.observe(cstate.phase, ref)
