@@ -9,10 +9,10 @@
 
     python benchmarks/bench_identify.py [--out DIR]
 
-Prints the error of every parameter, the series stiffness of plate and transmission (all the
-bus can see of the plate's stiffness), and the twin's NRMSE with the true plant (its floor)
-and with the identified one. Offsets and the gravity
-orientation are judged absolutely (their truth can be near zero): within their 95 % interval.
+Prints the error of every parameter, the series stiffness and damping of plate and
+transmission (all the bus can see of the plate), and the twin's NRMSE with the true plant
+(its floor) and with the identified one. Offsets and the gravity orientation are judged
+absolutely (their truth can be near zero): within their 95 % interval.
 """
 
 from __future__ import annotations
@@ -37,7 +37,14 @@ from hil_bench.scenario.schema import load_scenario  # noqa: E402
 
 #: Noise-level parameters: 20 % (the issue's bound), the rest 10 %.
 NOISE = {"sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz"}
-SCENARIOS = ("identification_friction", "identification_dynamics", "identification_contact")
+#: The plate's stiffness and damping: the bus sees each only in series with the transmission.
+SERIES_KE, SERIES_DE = "plate.stiffness_nmm_per_deg", "plate.damping_nmm_s_per_deg"
+SCENARIOS = (
+    "identification_friction",
+    "identification_dynamics",
+    "identification_contact",
+    "identification_stribeck",
+)
 
 
 def get(d: dict[str, Any], key: str) -> Any:
@@ -100,17 +107,21 @@ def main() -> None:
             err = f"{rel * 100:+.1f} %"
         bad += not ok
         print(f"{e.key:46s} {tv:10.4g} {e.value:10.4g} {err:>8s}  {'ok' if ok else 'OUTSIDE'}")
-    ke = ident.plant_mapping().get("plate", {}).get("stiffness_nmm_per_deg")
-    if ke:
-        kt = get(td, "transmission.flexion_stiffness_nmm_per_deg")
-        kt_used = get(twin.merge_plant(base, ident.plant_mapping()).model_dump(), "transmission")
-        ks_true = 1.0 / (1.0 / get(td, "plate.stiffness_nmm_per_deg") + 1.0 / kt)
-        ks = 1.0 / (1.0 / ke + 1.0 / kt_used["flexion_stiffness_nmm_per_deg"])
-        rel = (ks - ks_true) / ks_true
-        bad += abs(rel) > 0.1
+    kt, ke = (get(td, k) for k in ("transmission.flexion_stiffness_nmm_per_deg", SERIES_KE))
+    dt, de = (get(td, k) for k in ("transmission.damping_nmm_s_per_deg", SERIES_DE))
+    series_true = {
+        "stiffness": 1.0 / (1.0 / ke + 1.0 / kt),
+        "damping": (dt * ke**2 + de * kt**2) / (kt + ke) ** 2,
+    }
+    for name, est in ident.series.items():
+        rel = (est.value - series_true[name]) / series_true[name]
+        ok = abs(rel) <= 0.1
+        bad += est.identified and not ok
+        verdict = ("ok" if ok else "OUTSIDE") if est.identified else "shown, not written"
         print(
-            f"{'series stiffness plate + transmission':46s} {ks_true:10.4g} {ks:10.4g} "
-            f"{rel * 100:+7.1f} %  {'ok' if abs(rel) <= 0.1 else 'OUTSIDE'}"
+            f"{'series ' + name + ' plate + transmission':46s} {series_true[name]:10.4g} "
+            f"{est.value:10.4g} {rel * 100:+7.1f} %  {verdict} "
+            f"(95 % {est.ci_low:.4g} .. {est.ci_high:.4g})"
         )
     held_out = record(truth, ("glass_plate_contact",), out / "held-out")
     pdata = read_cycles(held_out)

@@ -13,7 +13,7 @@ from hil_bench.cli.common import EXIT_INPUT, load_all
 @click.command(
     epilog="""\b
 Example (record on the real hand, then identify):
-  hil-bench run scenarios/identification_friction.yaml --emulator none --hardware \\
+  hil-bench run scenarios/identification_*.yaml --emulator none --hardware \\
       --interface socketcan --channel can0 --mode realtime --out runs/hand
   hil-bench identify runs/hand/*/traffic.log --out plant.yaml
   hil-bench twin runs/hand/*glass_plate*/traffic.log \\

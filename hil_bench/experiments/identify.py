@@ -23,7 +23,15 @@ feedback:
 - *Link inertia and compliance*: the same free-space data, link side, with the
   transmission's damper in the deflection; the compliance is shown, not written
   (without a link-side encoder the bus pins it down only weakly).
-- *The plate*: its position, and its stiffness only in series with the
+- *Static friction*: breakaways from rest (``scenarios/identification_stribeck.yaml``
+  ramps each actuator from rest at slow constant speeds, both ways): delivered torque
+  minus the held transmission torque at the last still sample, regressed on the torque
+  rate to the 2/3 so that the encoder's creep bias is extrapolated away.
+- *The Stribeck velocity*: the friction-velocity curve of steady sliding (the same
+  scenario's constant-speed ramps), profiled; written only where the actuator slides
+  steadily below its Stribeck velocity, which a strong Stribeck drop under the position
+  loop does not allow (stick-slip).
+- *The plate*: its position, and its stiffness and damping only in series with the
   transmission's (the link angle between the two springs is not on the bus). In
   contact the torque loop closes on the torque sensor, so its noise reaches the
   encoders; this uses instrumental variables (the regressors delayed beyond the
@@ -49,6 +57,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from scipy.signal import lfilter
+from scipy.stats import f as f_dist
+from scipy.stats import t as student_t
 
 from firmware_emulator.params import PlantParams
 from hil_bench.bus.logdata import CycleData
@@ -70,14 +80,29 @@ MIN_SLIDE_DEG_S = 0.3
 #: Savitzky-Golay half-window (cycles) and order for velocities and accelerations.
 SG_HALF = 10
 SG_ORDER = 5
-#: A breakaway: stuck this many cycles, then moving the same way this many.
-BREAKAWAY_STUCK_CYCLES = 5
+#: A breakaway from rest: still this many cycles, then moving the same way this many.
+BREAKAWAY_REST_CYCLES = 40
 BREAKAWAY_SLIDE_CYCLES = 5
+#: Cycles at the start of a rest left out of the held torque's mean (the link settling).
+BREAKAWAY_SETTLE_CYCLES = 20
+#: Cycles over which the delivered torque's rate before a breakaway is taken.
+BREAKAWAY_RATE_CYCLES = 10
+#: Faster torque rises let the rotor creep longer before the first encoder count (N·mm/s).
+MAX_BREAKAWAY_RATE_NMM_S = 400.0
 #: Fewest breakaways for a static-friction estimate.
 MIN_BREAKAWAYS = 4
 #: Delays tried (cycles).
 MAX_DELAY_CYCLES = 6
-#: Stribeck velocities tried (deg/s), log-spaced.
+#: Steady sliding: windows of this many cycles whose velocity stays within the tolerance.
+STEADY_CYCLES = 200
+STEADY_TOLERANCE = 0.2
+STEADY_PARTS = 4
+#: Slower windows than this (deg/s) are a few encoder counts: no velocity to speak of.
+MIN_STEADY_DEG_S = 0.02
+#: The Stribeck velocity's profile grid (deg/s).
+STRIBECK_MIN_DEG_S = 0.02
+STRIBECK_MAX_DEG_S = 10.0
+#: Stribeck velocities tried in the motor-side regression (deg/s), log-spaced.
 STRIBECK_GRID = tuple(float(x) for x in np.geomspace(0.1, 5.0, 15))
 #: No finger's gravity torque exceeds this (N·mm): the plant's bound on gravity.amplitude_nmm.
 GRAVITY_BOUND_NMM = 100.0
@@ -149,6 +174,9 @@ class Identification:
     #: Values written to the plant file only to keep it consistent with what was identified
     #: (e.g. stiction above an identified Coulomb level); each says from what.
     derived: list[Estimate] = field(default_factory=list)
+    #: What the bus shows of the plate only in series with the transmission (not plant keys):
+    #: ``stiffness`` and ``damping``, for the notes and a ground-truth check.
+    series: dict[str, Estimate] = field(default_factory=dict)
 
     def add(self, est: Estimate) -> None:
         self.estimates.append(est)
@@ -205,18 +233,6 @@ def _lowpass(x: F64, rho: float) -> F64:
     zi = rho * x[:1]
     y, _ = lfilter([1.0 - rho], [1.0, -rho], x, axis=0, zi=zi)
     return np.asarray(y, dtype=np.float64)
-
-
-def _unfilter(y: F64, rho: float) -> F64:
-    """Undo the chain's low-pass on a smoothed copy of ``y`` (smoothing first keeps the noise,
-    which the inverse amplifies by ``1 / (1 - rho)``, in check)."""
-    sm, _, _ = _sg_kernels(SG_HALF, SG_ORDER, 1.0)
-    ys = _apply(sm, y)
-    if rho <= 0.0:
-        return ys
-    x = ys.copy()
-    x[1:] = ys[:-1] + (ys[1:] - ys[:-1]) / (1.0 - rho)
-    return x
 
 
 def _lag(u: F64, lag_s: float, dt: float) -> F64:
@@ -606,54 +622,164 @@ def _motor_side(
 def _breakaways(
     pp: _Prepared,
     i: int,
-    rho: float,
     offsets: tuple[float, float],
     lag_s: float,
     gain: float,
     load_coeff: float,
-) -> F64:
-    """Static friction seen at each breakaway of actuator ``i``: stuck, then sliding away.
+    free: B,
+) -> tuple[F64, F64]:
+    """Actuator ``i``'s breakaways from rest: ``(torque rate in N·mm/s, friction in N·mm)``.
 
-    While an actuator is stuck its encoder does not change; the first cycle it moves and
-    keeps moving, the delivered torque minus the transmission torque is the friction it broke
-    through, ``Fs + cL·|tau_a|``. The load part is removed with the regression's ``cL``.
+    A breakaway counts when the encoder stood still for ``BREAKAWAY_REST_CYCLES`` in free
+    space and then moves the same way for ``BREAKAWAY_SLIDE_CYCLES``. While the rotor is stuck
+    its acceleration is zero and the link settles, so the transmission torque is constant:
+    its mean over the rest (after ``BREAKAWAY_SETTLE_CYCLES``) is the sensor's value without
+    its noise, and the delivered torque at the last still sample minus that mean is the
+    friction broken through, ``Fs + cL·|tau_a|``; the load part is removed with the
+    regression's ``cL``. The answers are already aligned to their commands (the delay).
+    Only breakaways with the delivered torque rising slower than ``MAX_BREAKAWAY_RATE_NMM_S``
+    are kept; what is left of the encoder's creep bias is removed in ``_stiction``.
     """
     th = pp.theta_a[:, i]
-    ul = _lag(pp.u[:, i], lag_s, pp.dt)
-    # The transmission torque now, not the sensor chain's lagging view of it.
-    tau = _unfilter(pp.actuator_torque(i, offsets), rho)
+    ul = gain * _lag(pp.u[:, i], lag_s, pp.dt)
+    tau = pp.actuator_torque(i, offsets)
     step = np.diff(th, prepend=th[:1])
-    still = step == 0.0
+    rates: list[float] = []
     out: list[float] = []
-    n_fit = BREAKAWAY_SLIDE_CYCLES * 2
-    for a, b in _runs(still & pp.valid):
-        if b - a < BREAKAWAY_STUCK_CYCLES or b + n_fit >= th.size:
+    k_rate = BREAKAWAY_RATE_CYCLES
+    for a, b in _runs((step == 0.0) & free):
+        if b - a < BREAKAWAY_REST_CYCLES or b + 2 * BREAKAWAY_SLIDE_CYCLES >= th.size:
             continue
-        after = step[b : b + n_fit]
-        direction = np.sign(after[0])
+        after = step[b : b + 2 * BREAKAWAY_SLIDE_CYCLES]
+        direction = float(np.sign(after[0]))
         if direction == 0 or not (np.sign(after[after != 0]) == direction).all():
             continue
-        # The encoder shows the first count only after the actuator has crept for a while
-        # (0.001 deg at well under 1 deg/s), while the torque kept rising. Just past the onset
-        # the net torque grows linearly in time, so x = c (k - k0)^3 and cbrt(x) is linear in
-        # k: extrapolate to the onset k0.
-        x = direction * (th[b - 1 : b + n_fit] - th[b - 1])
-        k = np.arange(-1, n_fit, dtype=np.float64)
-        moved = x > 0
-        if moved.sum() < 3:
+        rate = direction * float(ul[b - 1] - ul[b - 1 - k_rate]) / (k_rate * pp.dt)
+        if not 0.0 < rate <= MAX_BREAKAWAY_RATE_NMM_S:
             continue
-        slope, icpt = np.polyfit(k[moved], np.cbrt(x[moved]), 1)
-        if slope <= 0:
-            continue
-        k0 = float(np.clip(-icpt / slope, -(b - a) + 1, 0.0))
-        j = b + k0
-        j0 = math.floor(j)
-        w = j - j0
-        delivered = (1 - w) * ul[j0] + w * ul[j0 + 1]
-        trans = (1 - w) * tau[j0] + w * tau[j0 + 1]
-        friction = direction * (gain * delivered - trans)
-        out.append(float(friction - load_coeff * abs(trans)))
-    return np.asarray(out)
+        held = float(tau[a + BREAKAWAY_SETTLE_CYCLES : b].mean())
+        rates.append(rate)
+        out.append(direction * (float(ul[b - 1]) - held) - load_coeff * abs(held))
+    return np.asarray(rates), np.asarray(out)
+
+
+def _stiction(rates: F64, friction: F64) -> tuple[float, float] | None:
+    """Static friction and its standard error from breakaways at torque rates ``rates``.
+
+    The encoder shows the first count only after the rotor has crept 0.001 deg, while the
+    delivered torque kept rising: past the onset the net torque grows like ``r·t``, so the
+    count comes ``t_c ∝ (J·x / r)^(1/3)`` later, and the breakaway reads high by
+    ``r·t_c ∝ r^(2/3)`` (+10 to +76 % at 170-715 N·mm/s in a ground-truth run). The
+    regression ``F = Fs + c·r^(2/3)`` over breakaways at several rates removes that bias:
+    its intercept is the breakaway at zero rate. The standard error uses Student's t for the
+    few points (scaled so that ``_est``'s 1.96 gives the t interval).
+    """
+    n = rates.size
+    if n < MIN_BREAKAWAYS:
+        return None
+    x = np.column_stack([np.ones(n), rates ** (2.0 / 3.0)])
+    if np.ptp(x[:, 1]) <= 0.0:
+        return None
+    beta, cov, _r2, _resid = _ols(x, friction, autocorrelated=False)
+    t975 = float(student_t.ppf(0.975, n - 2))
+    return float(beta[0]), math.sqrt(max(float(cov[0, 0]), 0.0)) * t975 / 1.96
+
+
+def _steady_sliding(
+    pp: _Prepared,
+    i: int,
+    offsets: tuple[float, float],
+    lag_s: float,
+    fit: _MotorFit,
+    free: B,
+) -> tuple[F64, F64]:
+    """Actuator ``i``'s friction at steady sliding: ``(|velocity| deg/s, dry friction N·mm)``.
+
+    One point per ``STEADY_CYCLES`` window in free space whose encoder velocity stays within
+    ``STEADY_TOLERANCE`` of the window's mean (no stick-slip, no acceleration): the mean of
+    delivered minus transmission torque, in the sliding direction, less the viscous and
+    load-dependent parts of the regression. Averaging over the window takes the sensor's
+    noise down, and a mean velocity over 200 cycles resolves 0.005 deg/s with the 0.001 deg
+    encoder.
+    """
+    g, _jr, _fc, _ds, fv, cl = (float(v) for v in fit.beta)
+    th = pp.theta_a[:, i]
+    transmitted = pp.actuator_torque(i, offsets)
+    net = g * _lag(pp.u[:, i], lag_s, pp.dt) - transmitted
+    speeds: list[float] = []
+    dry: list[float] = []
+    n, q = STEADY_CYCLES, STEADY_CYCLES // STEADY_PARTS
+    for a, b in _runs(free & np.isfinite(th) & np.isfinite(net)):
+        for k in range(a, b - n + 1, n):
+            # Mean velocities of the window and of its parts (a part's 50 cycles resolve
+            # 0.02 deg/s; a Savitzky-Golay velocity of quantised counts would be noisier).
+            mean_w = float(th[k + n - 1] - th[k]) / ((n - 1) * pp.dt)
+            if abs(mean_w) < MIN_STEADY_DEG_S:
+                continue
+            parts = np.diff(th[k : k + n : q]) / (q * pp.dt)
+            if np.abs(parts - mean_w).max() > STEADY_TOLERANCE * abs(mean_w):
+                continue
+            speeds.append(abs(mean_w))
+            load = abs(float(transmitted[k : k + n].mean()))
+            sliding = math.copysign(1.0, mean_w) * float(net[k : k + n].mean())
+            dry.append(sliding - fv * abs(mean_w) - cl * load)
+    return np.asarray(speeds), np.asarray(dry)
+
+
+def _stribeck(
+    pp: _Prepared,
+    key: str,
+    i: int,
+    offsets: tuple[float, float],
+    lag_s: float,
+    fit: _MotorFit,
+    free: B,
+) -> Estimate:
+    """The Stribeck velocity from the friction-velocity curve of steady sliding.
+
+    ``F(v) = c + dS·exp(-(v/vs)²)`` with ``c`` and ``dS`` linear, ``vs`` profiled over a fine
+    grid; the 95 % interval is the set of ``vs`` whose residual sum of squares stays within
+    the F-test's bound of the best. Where the actuator slides steadily only well above its
+    Stribeck velocity, ``exp(-(v/vs)²)`` is ~0 at every point and the interval is open: not
+    identified, with the slowest steady speed seen.
+    """
+    method = f"steady-sliding friction curve ({STEADY_CYCLES}-cycle windows), profiled vs"
+    v, f = _steady_sliding(pp, i, offsets, lag_s, fit, free)
+    if v.size < 6:
+        return _missing(
+            key,
+            "deg/s",
+            method,
+            f"{v.size} window(s) of steady sliding in free space; constant-speed ramps "
+            "(scenarios/identification_stribeck.yaml) are needed",
+        )
+    grid = np.geomspace(STRIBECK_MIN_DEG_S, STRIBECK_MAX_DEG_S, 400)
+    ssr = np.empty(grid.size)
+    for k, vs in enumerate(grid):
+        x = np.column_stack([np.ones(v.size), np.exp(-((v / vs) ** 2))])
+        beta, *_ = np.linalg.lstsq(x, f, rcond=None)
+        r = f - x @ beta
+        ssr[k] = float(r @ r)
+    best = int(np.argmin(ssr))
+    dof = v.size - 3
+    bound = ssr[best] * (1.0 + float(f_dist.ppf(0.95, 1, dof)) / dof)
+    inside = np.flatnonzero(ssr <= bound)
+    lo, hi = float(grid[inside[0]]), float(grid[inside[-1]])
+    vs = float(grid[best])
+    slowest = float(v.min())
+    closed = inside[0] > 0 and inside[-1] < grid.size - 1 and np.all(np.diff(inside) == 1)
+    ok = closed and max(vs - lo, hi - vs) <= MAX_REL_CI * vs
+    why = ""
+    if not ok:
+        why = (
+            f"steady sliding seen from {slowest:.3g} deg/s ({v.size} windows); the profile's "
+            f"95 % interval {lo:.3g} .. {hi:.3g} deg/s "
+            + ("is open" if not closed else f"is wider than {MAX_REL_CI:.0%} of {vs:.3g}")
+            + ": below its Stribeck velocity the actuator stick-slips under the position loop "
+            "(the friction's falling slope outweighs the loop's damping), so the curve's knee "
+            "is not on the bus; kept at its default"
+        )
+    return Estimate(key, vs, lo, hi, "deg/s", method, bool(ok), why)
 
 
 def _link_side(
@@ -708,7 +834,8 @@ def _contact(
     transmission spring and the plate is not measured. At the slow contact speeds of the
     identification scenario, ``T - g = K_s (p - g / K_t - x_e)`` with
     ``1 / K_s = 1 / K_e + 1 / K_t``: the intercept is the plate position, the slope the two
-    springs in series. Only cycles with abduction still are used (sliding on the plate adds
+    springs in series; a term in the penetration rate takes their series damping
+    (``_series_damping``). Only cycles with abduction still are used (sliding on the plate adds
     tangential dynamics). In contact the torque loop closes on the sensor, so ``p`` carries past
     sensor noise: it is instrumented with its value ``IV_LAG`` cycles back.
     """
@@ -721,7 +848,9 @@ def _contact(
     g = amp * np.cos(np.radians(p + orient))
     ext = pp.torque[:, 1] - offsets[1] - _lowpass(g, rho)
     # The chain's low-pass applied to the regressors, as on the motor side (not inverted).
-    xa = _lowpass(np.column_stack([p - g / stiffness, np.ones(p.size)]), rho)
+    # The penetration rate, for the damping of the two springs in series (the ramp's).
+    rate = np.nan_to_num(_apply(d1, p))
+    xa = _lowpass(np.column_stack([p - g / stiffness, np.ones(p.size), rate]), rho)
     contact = pp.valid & abduction_still & np.isfinite(ext) & (ext > CONTACT_NMM)
     idx = np.flatnonzero(contact)
     idx = idx[idx >= IV_LAG]
@@ -741,16 +870,20 @@ def _contact(
     xe = -c / ks if ks else math.nan
     # Delta method with the full covariance: the slope and the intercept are strongly correlated.
     grad = np.array([c / ks**2, -1.0 / ks]) if ks else np.full(2, np.nan)
-    sd_xe = math.sqrt(max(float(grad @ cov @ grad), 0.0)) if ks else math.inf
+    sd_xe = math.sqrt(max(float(grad @ cov[:2, :2] @ grad), 0.0)) if ks else math.inf
     ident.add(_est(keys[2][0], xe, sd_xe, keys[2][1], method, rel=0.05))
     series = _est(
         "plate.series_stiffness_nmm_per_deg", ks, math.sqrt(cov[0, 0]), "N·mm/deg", method
     )
+    ident.series["stiffness"] = series
     ident.notes.append(
         f"series stiffness of transmission and plate in contact: {ks:.4g} N·mm/deg "
         f"(95 % {series.ci_low:.4g} .. {series.ci_high:.4g})"
     )
     split = 1.0 / ks - 1.0 / stiffness if ks > 0 else -1.0
+    link = ident.get("joint.flexion_link_inertia_nmm_s2_per_deg")
+    jl = link.value if link is not None and link.identified else math.nan
+    curvature = (2 * math.pi * 10.0) ** 2 * jl * split * stiffness / (stiffness + 1.0 / split)
     ident.add(
         Estimate(
             keys[0][0],
@@ -761,8 +894,11 @@ def _contact(
             method,
             False,
             "the bus sees the plate only in series with the transmission spring (no link-side "
-            "encoder); the plant file gets the plate stiffness that gives the measured series "
-            "stiffness with its transmission stiffness (derived)",
+            "encoder): the split shows only in the contact's frequency response, "
+            f"T/p = K_s·(1 - ω²·J_l·K_t / (K_e·(K_t + K_e)) + ...), {curvature:.1%} at 10 Hz "
+            "here, and the torque-controlled contact moves only in its slow ramp (no "
+            "torque-mode chirp in the scenarios); the plant file gets the plate stiffness that "
+            "gives the measured series stiffness with its transmission stiffness (derived)",
         )
     )
     if series.identified and split > 0:
@@ -779,15 +915,7 @@ def _contact(
                 "not identified",
             )
         )
-    ident.add(
-        _missing(
-            keys[1][0],
-            keys[1][1],
-            method,
-            "the contact ramp moves the penetration by about 0.5 deg in 1 s, so the damping's "
-            "torque stays below the sensor noise; kept at its default",
-        )
-    )
+    _series_damping(ident, keys[1], float(beta[2]), math.sqrt(cov[2, 2]), rate[idx])
     ident.fits.append(
         Fit(
             "contact (flexion external torque)",
@@ -796,6 +924,48 @@ def _contact(
             int(idx.size),
             ext[idx],
             x @ beta,
+        )
+    )
+
+
+def _series_damping(
+    ident: Identification, key: tuple[str, str], damping: float, sd: float, rate: F64
+) -> None:
+    """The plate's damping, seen like its stiffness only in series with the transmission.
+
+    Two spring-dampers in series act at low frequency as ``K_s + s·D_s`` with
+    ``D_s = (D_t·K_e² + D_e·K_t²) / (K_t + K_e)²``: the contact regression's rate term
+    estimates ``D_s``. Shown, never written: the only penetration rates in the contact
+    scenario are the approach's end and the slow torque ramp, and there the rate term also
+    takes the link's deceleration and the torque loop's transients (in ground-truth runs
+    +1 % and +37 % off, the second with an interval that excluded the truth). Even a
+    reliable ``D_s`` would give the plate's own ``D_e`` only with the transmission's
+    stiffness and damping, which the bus does not give.
+    """
+    est = _est("plate.series_damping_nmm_s_per_deg", damping, sd, key[1], "contact IV")
+    est.identified = False
+    ident.series["damping"] = est
+    peak = float(np.percentile(np.abs(rate), 99)) if rate.size else 0.0
+    ident.notes.append(
+        f"series damping of transmission and plate in contact: {damping:.3g} N·mm·s/deg "
+        f"(95 % {est.ci_low:.3g} .. {est.ci_high:.3g}); penetration rate up to {peak:.3g} deg/s"
+    )
+    ident.add(
+        Estimate(
+            key[0],
+            math.nan,
+            math.nan,
+            math.nan,
+            key[1],
+            "contact IV, the penetration rate's term",
+            False,
+            "seen only in series with the transmission's spring-damper (no link-side encoder): "
+            f"series damping {damping:.3g} N·mm·s/deg (95 % {est.ci_low:.3g} .. "
+            f"{est.ci_high:.3g}) from penetration rates up to {peak:.3g} deg/s, where the rate "
+            "term also takes the approach's deceleration and the torque loop's transients "
+            "(+37 % off with an interval excluding the truth in a ground-truth run); exciting "
+            "it needs a torque-mode chirp against the plate, which the scenarios cannot "
+            "command; kept at its default",
         )
     )
 
@@ -871,25 +1041,17 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         ident.add(_est(f"{name}.torque_gain", g, float(sd[0]), "1", m))
         ident.add(_est(f"{name}.rotor_inertia_nmm_s2_per_deg", jr, float(sd[1]), "N·mm·s²/deg", m))
         ident.add(_est(f"{name}.coulomb_friction_nmm", fc, float(sd[2]), "N·mm", m))
-        brk = _breakaways(pp, i, rho, offsets, act.current_lag_s, g, cl)
-        if brk.size >= MIN_BREAKAWAYS:
-            med = float(np.median(brk))
-            sd_med = 1.2533 * float(np.std(brk)) / math.sqrt(brk.size)
-            # Shown, not identified: the creep before the first encoder count biases it low,
-            # by 2-16 % in ground-truth runs, more than its interval says. It is still a better
-            # plant-file value than the default margin above Coulomb friction (derived below).
+        rates, brk = _breakaways(pp, i, offsets, act.current_lag_s, g, cl, free)
+        fs = _stiction(rates, brk)
+        if fs is not None:
             ident.add(
-                Estimate(
+                _est(
                     f"{name}.static_friction_nmm",
-                    med,
-                    med - 1.96 * sd_med,
-                    med + 1.96 * sd_med,
+                    fs[0],
+                    fs[1],
                     "N·mm",
-                    f"median of {brk.size} breakaways (onset extrapolated, load part removed)",
-                    False,
-                    f"breakaway estimate {med:.3g} N·mm from {brk.size} breakaways, biased low "
-                    "by the creep the 0.001 deg encoder cannot see (2-16 % in ground-truth "
-                    "runs); the plant file gets it as a derived value",
+                    f"{brk.size} breakaways from rest at {rates.min():.0f}-{rates.max():.0f} "
+                    "N·mm/s, extrapolated to zero torque rate (the encoder's creep bias)",
                 )
             )
         else:
@@ -897,24 +1059,18 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
                 _missing(
                     f"{name}.static_friction_nmm",
                     "N·mm",
-                    "breakaways",
-                    f"{brk.size} breakaway(s) (stuck, then sliding) in the log; "
-                    f"{MIN_BREAKAWAYS} needed: add reversals",
+                    "breakaways from rest",
+                    f"{brk.size} breakaway(s) from a rest of {BREAKAWAY_REST_CYCLES} cycles at "
+                    f"torque rates up to {MAX_BREAKAWAY_RATE_NMM_S:g} N·mm/s in free space; "
+                    f"{MIN_BREAKAWAYS} at different rates needed: run "
+                    "scenarios/identification_stribeck.yaml",
                 )
             )
         ident.add(_est(f"{name}.viscous_nmm_per_deg_s", fv, float(sd[4]), "N·mm/(deg/s)", m))
         ident.add(_est(f"{name}.load_friction_coeff", cl, float(sd[5]), "1", m))
         ident.add(
-            Estimate(
-                f"{name}.stribeck_velocity_deg_s",
-                fit.vs,
-                math.nan,
-                math.nan,
-                "deg/s",
-                "grid search",
-                False,
-                "the Stribeck velocity is only located on a grid (off by 5-100 % in "
-                "ground-truth runs); kept at its default",
+            _stribeck(
+                pp, f"{name}.stribeck_velocity_deg_s", i, offsets, act.current_lag_s, fit, free
             )
         )
         ident.fits.append(

@@ -13,6 +13,7 @@ from click.testing import CliRunner
 from firmware_emulator.params import PlantParams, load_plant_params, load_plant_params_file
 from hil_bench.bus.logdata import LogDataError, read_cycles
 from hil_bench.cli import main
+from hil_bench.core.transmission import A_INV, JOINT_RANGE_DEG
 from hil_bench.experiments import twin
 from hil_bench.experiments.identify import IdentifyError, identify, perturbed
 from hil_bench.output.report import Report
@@ -42,12 +43,28 @@ CLAIMED = (
     "joint.abduction_link_inertia_nmm_s2_per_deg",
     "joint.flexion_link_inertia_nmm_s2_per_deg",
     "plate.flexion_deg",
+    "actuator1.static_friction_nmm",
+    "actuator2.static_friction_nmm",
 )
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
 
 
+#: The identification scenarios, in the order the README records them.
+IDENTIFICATION = (
+    "identification_friction",
+    "identification_dynamics",
+    "identification_contact",
+    "identification_stribeck",
+)
+#: Shown with their interval, written only when the profile pins them down: an identified one
+#: must be within the issue's 10 % too.
+SHOWN = ("actuator1.stribeck_velocity_deg_s", "actuator2.stribeck_velocity_deg_s")
+
+
 #: Moved too, but only their series stiffness is claimed (the bus cannot split it).
 SERIES = ("plate.stiffness_nmm_per_deg", "transmission.flexion_stiffness_nmm_per_deg")
+#: Moved last, so the others keep their factors: the plate's damping, seen only in series too.
+DAMPING = ("plate.damping_nmm_s_per_deg",)
 #: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
 #: would reach; the contact scenario must find it.
 PLATE_DEG = 50.0
@@ -57,7 +74,7 @@ def _truth() -> PlantParams:
     """The emulator's defaults with every claimed (and ``SERIES``) parameter moved 20-50 %, the
     plate to 50 deg."""
     base = load_scenario(SCEN / "glass_plate_contact.yaml").plant
-    d = perturbed(base, [*CLAIMED, *SERIES]).model_dump()
+    d = perturbed(base, [*CLAIMED, *SERIES, *SHOWN, *DAMPING]).model_dump()
     d["plate"]["flexion_deg"] = PLATE_DEG
     return load_plant_params(d)
 
@@ -95,10 +112,7 @@ def friction_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def truth_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     base = tmp_path_factory.mktemp("truth")
-    return [
-        _record(n, base / n, _truth())[0]
-        for n in ("identification_friction", "identification_dynamics", "identification_contact")
-    ]
+    return [_record(n, base / n, _truth())[0] for n in IDENTIFICATION]
 
 
 # -- logs as cycles -----------------------------------------------------------------------
@@ -178,10 +192,15 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     # every identified value, claimed or not, carries a finite interval around it
     for e in ident.identified():
         assert e.ci_low <= e.value <= e.ci_high
-    # stiction is shown but not claimed; the plant file gets the breakaway estimate, at
-    # least the Coulomb level
-    fs = ident.get("actuator1.static_friction_nmm")
-    assert fs is not None and not fs.identified and "breakaway" in fs.why
+    # the Stribeck velocities carry their profile interval; one the log pins down must be right
+    for key in SHOWN:
+        group, leaf = key.split(".", 1)
+        est = ident.get(key)
+        assert est is not None, key
+        if est.identified:
+            assert abs(est.value - truth[group][leaf]) <= 0.1 * truth[group][leaf], est
+        else:
+            assert "steady sliding" in est.why, est
     # the transmission stiffness is shown but never written: the bus pins it down only weakly
     k = ident.get("transmission.flexion_stiffness_nmm_per_deg")
     assert k is not None and not k.identified and "link-side encoder" in k.why
@@ -196,9 +215,30 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     series_true = 1.0 / (1.0 / ke + 1.0 / kt)
     series = 1.0 / (1.0 / mapping["plate"]["stiffness_nmm_per_deg"] + 1.0 / kt_file)
     assert abs(series - series_true) <= 0.1 * series_true, (series, series_true)
+    # so is its damping: shown with the series value, never written (the contact scenario has
+    # no excitation that separates it from the approach's and the torque loop's transients)
+    plate_damping = ident.get("plate.damping_nmm_s_per_deg")
+    assert plate_damping is not None and not plate_damping.identified
+    assert "series damping" in plate_damping.why and not ident.series["damping"].identified
+    assert "damping_nmm_s_per_deg" not in mapping["plate"]
     for a in ("actuator1", "actuator2"):
         assert mapping[a]["static_friction_nmm"] >= mapping[a]["coulomb_friction_nmm"]
     load_plant_params(mapping)
+
+
+@pytest.mark.slow
+def test_the_identification_scenarios_stay_gentle_on_a_moved_plant(truth_logs: list[Path]) -> None:
+    """What a real hand would be asked to do: inside the joint ranges with a margin, commands
+    far inside the host's limit, and the torque sensors far inside their range, on a plant
+    moved 20-50 % from the one the scenarios were designed on."""
+    for name, log in zip(IDENTIFICATION, truth_logs, strict=True):
+        sc = load_scenario(SCEN / f"{name}.yaml")
+        data = read_cycles([log])
+        joint = (A_INV @ data.actuator_deg.T).T
+        for j, (lo, hi) in enumerate(JOINT_RANGE_DEG):
+            assert lo + 2.0 < joint[:, j].min() and joint[:, j].max() < hi - 2.0, (name, j)
+        assert np.abs(data.command_nmm).max() < 0.5 * sc.host.torque_limit_nmm, name
+        assert np.abs(data.joint_torque_nmm).max() < 0.5 * sc.plant.sensors.torque_range_nmm, name
 
 
 @pytest.mark.slow
