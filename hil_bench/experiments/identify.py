@@ -82,7 +82,7 @@ SG_HALF = 10
 SG_ORDER = 5
 #: A breakaway from rest: still this many cycles, then moving the same way this many.
 BREAKAWAY_REST_CYCLES = 40
-BREAKAWAY_SLIDE_CYCLES = 5
+BREAKAWAY_SLIDE_CYCLES = 10
 #: Cycles at the start of a rest left out of the held torque's mean (the link settling).
 BREAKAWAY_SETTLE_CYCLES = 20
 #: Cycles over which the delivered torque's rate before a breakaway is taken.
@@ -96,6 +96,7 @@ MAX_DELAY_CYCLES = 6
 #: Steady sliding: windows of this many cycles whose velocity stays within the tolerance.
 STEADY_CYCLES = 200
 STEADY_TOLERANCE = 0.2
+#: Parts of a window whose mean velocities must each be within the tolerance.
 STEADY_PARTS = 4
 #: Slower windows than this (deg/s) are a few encoder counts: no velocity to speak of.
 MIN_STEADY_DEG_S = 0.02
@@ -648,9 +649,9 @@ def _breakaways(
     out: list[float] = []
     k_rate = BREAKAWAY_RATE_CYCLES
     for a, b in _runs((step == 0.0) & free):
-        if b - a < BREAKAWAY_REST_CYCLES or b + 2 * BREAKAWAY_SLIDE_CYCLES >= th.size:
+        if b - a < BREAKAWAY_REST_CYCLES or b + BREAKAWAY_SLIDE_CYCLES >= th.size:
             continue
-        after = step[b : b + 2 * BREAKAWAY_SLIDE_CYCLES]
+        after = step[b : b + BREAKAWAY_SLIDE_CYCLES]
         direction = float(np.sign(after[0]))
         if direction == 0 or not (np.sign(after[after != 0]) == direction).all():
             continue
