@@ -2,14 +2,18 @@
 
     python benchmarks/bench_realtime.py                       # --rt try, 3 runs each, 3 s
     python benchmarks/bench_realtime.py --runs 5 --rt require --placement process
+    python benchmarks/bench_realtime.py --checkout ../baseline   # runs alternate with it
 
 Each run is a whole ``hil-bench run`` command on ``scenarios/realtime_contact.yaml``:
 the in-process emulator on python-can's ``virtual`` bus, and ``--emulator process``
 over ``udp_multicast`` under ``--isolate`` (a private network namespace: never
 outside one); ``thread-bare`` is the in-process case with no writer at all (no
-recording, no traffic log), through the library. The bench's send lateness is
-set beside the floor's (a bare sleep-loop process with the same policy, running
-during the run). Goals (issue 13):
+recording, no traffic log), ``thread-log`` with the traffic log alone and ``thread-rec``
+with the recording alone, through the library: which writer costs the loop what.
+With ``--checkout``, every run of this checkout is followed by the same run of each
+other checkout (``PYTHONPATH``), so a shared machine's load hits them alike.
+The bench's send lateness is set beside the floor's (a bare sleep-loop process with
+the same policy, running during the run). Goals (issue 13):
 p99 ≤ 1.1 × the floor's p99, and p99 ≤ 150 µs when the machine is idle; the load
 average is printed with each run, since "idle" is the machine's, not ours.
 Prints a Markdown table; a benchmark, not a test: nothing here asserts.
@@ -31,30 +35,37 @@ PLACEMENTS = {
     "thread": [],
     "process": ["--isolate", "--emulator", "process", "--interface", "udp_multicast"],
 }
-# the in-process emulator with no writer at all (no recording, no traffic log): what the
-# writers' threads cost the loop through the GIL
-BARE = """
+# the in-process emulator through the library, with a chosen set of writers: what each
+# writer costs the loop
+WRITERS = {"thread-bare": (False, None), "thread-log": (False, ".log"), "thread-rec": (True, None)}
+LIBRARY_RUN = """
 import json, sys
 from pathlib import Path
 from hil_bench.run.runner import RunOptions, run_scenario
 from hil_bench.scenario.schema import load_scenario
-out = Path(sys.argv[1]) / "bare"
+out, rt, duration_s, scenario, recording, canlog = sys.argv[1:]
 opts = RunOptions(
-    out_dir=out, recording=False, canlog=None, rt=sys.argv[2], duration_s=float(sys.argv[3])
+    out_dir=Path(out) / "lib", recording=recording == "1", canlog=canlog or None, rt=rt,
+    duration_s=float(duration_s),
 )
-run_scenario(load_scenario(sys.argv[4]), opts)
+run_scenario(load_scenario(scenario), opts)
 """
 
 
-def one_run(placement: str, rt: str, duration_s: float) -> dict[str, object]:
+def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[str, object]:
+    scenario = str(checkout / SCENARIO.relative_to(ROOT))
     with tempfile.TemporaryDirectory() as out:
         load = os.getloadavg()[0]
-        if placement == "thread-bare":
-            cmd = [sys.executable, "-c", BARE, out, rt, str(duration_s), str(SCENARIO)]
+        if placement in WRITERS:
+            recording, canlog = WRITERS[placement]
+            args = [out, rt, str(duration_s), scenario, "1" if recording else "0", canlog or ""]
+            cmd = [sys.executable, "-c", LIBRARY_RUN, *args]
         else:
-            cmd = [sys.executable, "-m", "hil_bench", "run", str(SCENARIO), "--rt", rt]
+            cmd = [sys.executable, "-m", "hil_bench", "run", scenario, "--rt", rt]
             cmd += ["--duration", str(duration_s), "--out", out, "-q", *PLACEMENTS[placement]]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        env = {**os.environ, "PYTHONPATH": str(checkout)}
+        # ``-c`` and ``-m`` put the working directory first on sys.path
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=checkout, env=env)
         reports = sorted(Path(out).glob("*/report.json"))
         if not reports:
             return {"placement": placement, "error": proc.stderr.strip()[-200:], "load": load}
@@ -87,28 +98,35 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=3.0, help="seconds per run")
     ap.add_argument("--rt", choices=["off", "try", "require"], default="try")
-    ap.add_argument("--placement", choices=[*PLACEMENTS, "thread-bare", "all"], default="all")
+    ap.add_argument("--placement", choices=[*PLACEMENTS, *WRITERS, "all"], default="all")
+    ap.add_argument("--checkout", type=Path, action="append", default=[])
     args = ap.parse_args()
-    places = [*PLACEMENTS, "thread-bare"] if args.placement == "all" else [args.placement]
+    places = [*PLACEMENTS, *WRITERS] if args.placement == "all" else [args.placement]
+    checkouts = [ROOT, *(c.resolve() for c in args.checkout)]
     print(f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}:\n")
     print(
-        "| emulator | run | load avg | granted | p99 µs | floor p99 µs | p99 / floor | "
+        "| checkout | emulator | run | load avg | granted | p99 µs | floor p99 µs | p99 / floor | "
         "max µs | floor max µs | missed | aborted |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for place in places:
         for k in range(args.runs):
-            r = one_run(place, args.rt, args.duration)
-            if "error" in r:
-                print(f"| {place} | {k + 1} | {r['load']:.1f} | error: {r['error']} |||||||")
-                continue
-            print(
-                f"| {place} | {k + 1} | {r['load']:.1f} | {r['granted']} | {r['p99']} | "
-                f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
-                f"{r['floor_max']} | {r['missed']} | {r['aborted'] or 'no'} |",
-                flush=True,
-            )
+            for c in checkouts:
+                _row(c, place, k, one_run(c, place, args.rt, args.duration))
     return 0
+
+
+def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
+    head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
+    if "error" in r:
+        print(f"{head} error: {r['error']} |||||||", flush=True)
+        return
+    print(
+        f"{head}  {r['granted']} | {r['p99']} | "
+        f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
+        f"{r['floor_max']} | {r['missed']} | {r['aborted'] or 'no'} |",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """The raw traffic log: every frame the host sent and received, in a standard format.
 
-The loop only appends ``(msg, is_rx, t_s)`` to a queue; a writer thread hands
-them to python-can's writer chosen by suffix (``.log`` candump by default,
+The loop only appends ``(msg, is_rx, t_s)`` to a queue (lock-step: a writer thread's)
+or to a batch for a writer process's pipe (real time: ``TrafficLog(process=True)``);
+the writer hands them to python-can's writer chosen by suffix (``.log`` candump by default,
 ``.asc``, ``.blf``). Timestamps come from the run's clock (simulated time in
 lock-step, the monotonic clock in real time) offset to the wall-clock epoch at
 the start of the run. Every frame is labelled with the channel of the bus the
@@ -21,13 +22,16 @@ from __future__ import annotations
 import math
 import queue
 import threading
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 
 from hil_bench.bus.busload import frame_bits
 from hil_bench.bus.codec import contract
 from hil_bench.bus.message import copy_message
+from hil_bench.bus.spool import WriterProcess
 
 SUFFIXES = (".log", ".asc", ".blf")
 DEFAULT_CHANNEL = "can0"
@@ -86,54 +90,32 @@ class WireTimeline:
         return out
 
 
-class TrafficLog:
-    def __init__(
-        self,
-        path: Path,
-        *,
-        epoch_s: float,
-        channel: str = DEFAULT_CHANNEL,
-        wire_bitrate: int | None = None,
-    ) -> None:
-        """``wire_bitrate``: model wire times at this rate (lock-step); None: times as given."""
-        if path.suffix not in SUFFIXES:
-            raise ValueError(f"{path}: traffic log must end in one of {', '.join(SUFFIXES)}")
+class _LogFile:
+    """The writing side, wherever it runs (the log's thread, or its writer process)."""
+
+    def __init__(self, path: Path, epoch_s: float, channel: str, wire_bitrate: int | None):
         self.path = path
         self.epoch_s = epoch_s
-        self.channel = channel
-        self._log_channel = logged_channel(path, channel)
-        self.timeline = WireTimeline(wire_bitrate) if wire_bitrate else None
-        self.count = 0
         self.error: BaseException | None = None  # the first write failure, for the report
-        self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
         self._writer: can.io.generic.MessageWriter | None = None
+        self.set_bus(channel, wire_bitrate)
         try:
             self._writer = can.Logger(str(path))
         except OSError as exc:  # the run goes on; the report says the log is missing
             self.error = exc
-        self._thread = threading.Thread(target=self._main, name="can-log", daemon=True)
-        self._thread.start()
 
-    def set_bus(self, *, channel: str, wire_bitrate: int | None) -> None:
-        """The bus actually opened; call before the first ``add``."""
-        self.channel = channel or DEFAULT_CHANNEL
-        self._log_channel = logged_channel(self.path, self.channel)
+    def set_bus(self, channel: str, wire_bitrate: int | None) -> None:
+        self._log_channel = logged_channel(self.path, channel)
         self.timeline = WireTimeline(wire_bitrate) if wire_bitrate else None
 
-    def add(self, msg: can.Message, *, is_rx: bool, t_s: float) -> None:
-        """Called from the loop: O(1), no I/O."""
-        self._queue.put((msg, is_rx, t_s))
-        self.count += 1
+    def add(self, item: _Item) -> None:
+        self._write(self.timeline.add(item) if self.timeline is not None else [item])
 
-    def _main(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                break
-            self._write(self.timeline.add(item) if self.timeline is not None else [item])
+    def finish(self) -> BaseException | None:
         if self.timeline is not None:
             self._write(self.timeline.flush())
         self._stop_writer()
+        return self.error
 
     def _write(self, items: list[_Item]) -> None:
         for msg, is_rx, t_s in items:
@@ -161,7 +143,131 @@ class TrafficLog:
         except Exception as exc:
             self.error = self.error or exc
 
+
+#: A frame as it crosses the pipe to the writer process: ``can.Message``'s fields.
+_Wire = tuple[int, bool, bool, bool, int, bytes, bool, bool, bool, bool, float]
+FRAMES_PER_BATCH = 64  # ≈20 cycles of traffic per pipe write
+
+
+def _to_wire(msg: can.Message, is_rx: bool, t_s: float) -> _Wire:
+    return (
+        msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.dlc,
+        bytes(msg.data), msg.is_fd, msg.bitrate_switch, msg.error_state_indicator, is_rx, t_s,
+    )  # fmt: skip
+
+
+def _from_wire(w: _Wire) -> _Item:
+    msg = can.Message(
+        arbitration_id=w[0], is_extended_id=w[1], is_remote_frame=w[2], is_error_frame=w[3],
+        dlc=w[4], data=w[5], is_fd=w[6], bitrate_switch=w[7], error_state_indicator=w[8],
+        check=False,
+    )  # fmt: skip
+    return msg, w[9], w[10]
+
+
+def _write_log(
+    items: Iterator[Any], path: Path, epoch_s: float, channel: str, wire_bitrate: int | None
+) -> str | None:
+    """The writer process (``TrafficLog(process=True)``): frame batches and bus changes."""
+    log = _LogFile(path, epoch_s, channel, wire_bitrate)
+    for kind, payload in items:
+        if kind == "bus":
+            log.set_bus(*payload)
+        else:
+            for w in payload:
+                log.add(_from_wire(w))
+    error = log.finish()
+    return repr(error) if error is not None else None
+
+
+class TrafficLog:
+    """The loop's handle on the log: ``add`` is O(1) and does no I/O.
+
+    ``process=False``: a writer thread of this process (lock-step: no deadline to
+    miss). ``process=True`` (real time): a writer process, fed frame batches through a
+    non-blocking pipe (``hil_bench.bus.spool``), so no thread of the loop's process can
+    hold its GIL; frames it could not take in time are dropped and counted in ``error``.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        epoch_s: float,
+        channel: str = DEFAULT_CHANNEL,
+        wire_bitrate: int | None = None,
+        process: bool = False,
+    ) -> None:
+        """``wire_bitrate``: model wire times at this rate (lock-step); None: times as given."""
+        if path.suffix not in SUFFIXES:
+            raise ValueError(f"{path}: traffic log must end in one of {', '.join(SUFFIXES)}")
+        self.path = path
+        self.epoch_s = epoch_s
+        self.channel = channel
+        self.count = 0
+        self.dropped = 0  # frames the writer process could not take in time (not logged)
+        self.error: BaseException | None = None  # the first write failure, for the report
+        self._batch: list[_Wire] = []
+        self._proc: WriterProcess | None = None
+        self._file: _LogFile | None = None
+        self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
+        if process:
+            args = (path, epoch_s, channel, wire_bitrate)
+            self._proc = WriterProcess(_write_log, args, name="can-log")
+            self._thread: threading.Thread | None = None
+        else:
+            self._file = _LogFile(path, epoch_s, channel, wire_bitrate)
+            self._thread = threading.Thread(target=self._main, name="can-log", daemon=True)
+            self._thread.start()
+
+    def set_bus(self, *, channel: str, wire_bitrate: int | None) -> None:
+        """The bus actually opened; call before the first ``add``."""
+        self.channel = channel or DEFAULT_CHANNEL
+        if self._proc is not None:
+            self._proc.send(("bus", (self.channel, wire_bitrate)))
+        elif self._file is not None:
+            self._file.set_bus(self.channel, wire_bitrate)
+
+    def add(self, msg: can.Message, *, is_rx: bool, t_s: float) -> None:
+        """Called from the loop: O(1), no I/O (a batch of frames is one pipe write)."""
+        self.count += 1
+        if self._proc is None:
+            self._queue.put((msg, is_rx, t_s))
+            return
+        self._batch.append(_to_wire(msg, is_rx, t_s))
+        if len(self._batch) >= FRAMES_PER_BATCH:
+            self._send_batch()
+
+    def _send_batch(self) -> None:
+        assert self._proc is not None
+        batch, self._batch = self._batch, []
+        if batch and not self._proc.send(("frames", batch)):
+            self.dropped += len(batch)
+
+    def _main(self) -> None:
+        assert self._file is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            self._file.add(item)
+        self.error = self._file.finish()
+
     def close(self) -> None:
-        if self._thread.is_alive():
+        """Idempotent: the rest of the frames written, the file closed, ``error`` set."""
+        if self._thread is not None and self._thread.is_alive():
             self._queue.put(None)
             self._thread.join()
+        if self._proc is None or self.error is not None:
+            return
+        self._send_batch()
+        answered, message = self._proc.close()
+        if not answered:
+            if message == "closed twice":
+                return
+            message = "the traffic log's writer process did not finish"
+        if self.dropped:
+            lost = f"{self.dropped} of {self.count} frames not logged (the writer fell behind)"
+            message = f"{message}; {lost}" if message else lost
+        if message:
+            self.error = RuntimeError(message)

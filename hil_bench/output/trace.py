@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import os
 import queue
-import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -613,56 +612,32 @@ def rrd_problem(path: Path) -> str | None:
     return None
 
 
-_GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-
-
 def forkable() -> bool:
     """Whether a writer process can be forked: POSIX, and no other thread in this one
     (a fork copies only the calling thread; a lock another thread holds would stay held)."""
     return hasattr(os, "fork") and threading.active_count() == 1
 
 
-def _writer_process(
-    items: Any, result: Any, path: Path | None, kwargs: dict[str, Any], parent: int
-) -> None:  # pragma: no cover - runs in the writer process
+def _write_recording(
+    items: Iterator[Any], path: Path | None, kwargs: dict[str, Any]
+) -> str | None:  # pragma: no cover - runs in the writer process
     """The recording's writer, in a process of its own (see ``ProcessTrace``)."""
-
-    from hil_bench.bus.isolation import die_with_parent
-
-    # Ctrl-C, a hang-up or a SIGTERM to the process group are the runner's to handle:
-    # it stops safely, then closes this writer. They arrive blocked (see
-    # ``ProcessTrace``). SIGTERM is also how this writer learns that the runner died
-    # (``die_with_parent``): then, and only then, it ends. ``parent`` is the runner's pid,
-    # passed in: a runner killed while this process was still starting is not its parent.
-
-    def on_term(signum: int, frame: Any) -> None:
-        if os.getppid() != parent:
-            os._exit(1)
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGHUP, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, on_term)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _GROUP_SIGNALS)
-    die_with_parent(parent)
     trace = RerunTrace(path, **kwargs)
     error: str | None = None
-    while True:
-        item = items.get()
-        if item is None:
-            break
+    for item in items:
         try:
             if item[0] == "rows":
                 trace._add_block(item[1], item[2], item[3])
             else:
                 trace._send_event(item[1], item[2])
         except Exception as exc:
-            error = repr(exc)
+            error = error or repr(exc)
     try:
         trace._flush_pending()
     except Exception as exc:
         error = error or repr(exc)
     trace.close()
-    result.put(error or (repr(trace.error) if trace.error else None))
+    return error or (repr(trace.error) if trace.error else None)
 
 
 class ProcessTrace:
@@ -671,7 +646,9 @@ class ProcessTrace:
     Rerun's ``send_columns`` holds the GIL for ≈0.9 ms a batch (≈100 µs fixed
     per entity), which a writer *thread* passes on to the 1 kHz loop as
     lateness: measured p99 49 µs without the recording against 501 µs with it.
-    Here the loop only copies finished rows into a ``multiprocessing`` queue.
+    Here the loop only copies finished rows into a non-blocking pipe
+    (``hil_bench.bus.spool``: no feeder thread); a batch the writer cannot take is
+    dropped, counted, and reported as the recording's error.
 
     ``fork`` (lock-step, where ``forkable``): the writer is forked, so it starts at
     once and imports rerun itself while the run goes on; on a 2-core machine the
@@ -692,81 +669,47 @@ class ProcessTrace:
         """``chunk_rows`` is smaller than ``RerunTrace``'s file default: rows still in the
         writer are lost if the runner is killed, so a real-time run keeps that to ≈1 s.
         None: ``RerunTrace``'s default (a lock-step run's file the same as from a thread)."""
-        import multiprocessing
+        from hil_bench.bus.spool import WriterProcess
 
-        ctx = multiprocessing.get_context("fork" if fork else "spawn")
         self.root = root.strip("/")
         self.flush_rows = flush_rows
         self.error: BaseException | None = None
         self._flushed = 0
-        # The helper processes start with the stop signals blocked (the mask is inherited):
-        # a terminal's SIGHUP or SIGINT to the whole group must not kill the writer or
-        # multiprocessing's resource tracker before the runner has stopped safely.
-        # Blocked, not ignored, here: a signal meanwhile stays pending for the runner.
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _GROUP_SIGNALS)
-        try:
-            if not fork:  # a forked writer's queues are unlinked at once: no tracker needed
-                from multiprocessing import resource_tracker
-
-                resource_tracker.ensure_running()
-            self._start(ctx, path, root, spawn, connect, chunk_rows)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-
-    def _start(
-        self,
-        ctx: Any,
-        path: Path | None,
-        root: str,
-        spawn: bool,
-        connect: str | None,
-        chunk_rows: int | None,
-    ) -> None:
-        self._items = ctx.Queue()
-        self._result = ctx.Queue()
-        self._proc = ctx.Process(
-            target=_writer_process,
-            name="rerun-writer",
-            args=(
-                self._items,
-                self._result,
-                path,
-                {"root": root, "spawn": spawn, "connect": connect, "chunk_rows": chunk_rows},
-                os.getpid(),
-            ),
-            daemon=True,
+        kwargs = {"root": root, "spawn": spawn, "connect": connect, "chunk_rows": chunk_rows}
+        self._writer = WriterProcess(
+            _write_recording, (path, kwargs), name="rerun-writer", fork=fork
         )
-        self._proc.start()
+
+    @property
+    def dropped(self) -> int:
+        """Items (row batches, events) the writer could not take in time: not recorded."""
+        return self._writer.dropped
 
     def rows_ready(self, buf: TraceBuffer, root: str | None = None) -> None:
         if buf.rows - self._flushed >= self.flush_rows:
-            self._items.put(
-                ("rows", buf.data[self._flushed : buf.rows].copy(), self._flushed, root)
-            )
-            self._flushed = buf.rows
+            self._send_rows(buf, root)
+
+    def _send_rows(self, buf: TraceBuffer, root: str | None) -> None:
+        self._writer.send(("rows", buf.data[self._flushed : buf.rows], self._flushed, root))
+        self._flushed = buf.rows
 
     def event(self, ev: Event, root: str | None = None) -> None:
-        self._items.put(("event", ev, root))
+        self._writer.send(("event", ev, root))
 
     def finish(self, buf: TraceBuffer, root: str | None = None) -> None:
         if buf.rows > self._flushed:
-            self._items.put(
-                ("rows", buf.data[self._flushed : buf.rows].copy(), self._flushed, root)
-            )
+            self._send_rows(buf, root)
         self._flushed = 0
 
     def close(self, timeout_s: float = 60.0) -> None:
-        if not self._proc.is_alive() and self._proc.exitcode is not None:
-            return
-        self._items.put(None)
-        try:
-            message = self._result.get(timeout=timeout_s)
-        except queue.Empty:
+        """Idempotent. Drops, a writer that did not answer, or its own error: ``error``."""
+        answered, message = self._writer.close(timeout_s)
+        if not answered:
+            if message == "closed twice":
+                return
             message = "the recording's writer process did not finish"
-            self._proc.terminate()
-        self._proc.join(5.0)
-        for q in (self._items, self._result):  # their feeder threads end with them
-            q.close()
-            q.join_thread()
+        if self.dropped:
+            lost = f"{self.dropped} row batches or events not recorded (the writer fell behind)"
+            message = f"{message}; {lost}" if message else lost
         if message:
             self.error = RuntimeError(message)

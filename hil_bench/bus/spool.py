@@ -1,0 +1,212 @@
+"""A writer in a process of its own, fed by the loop through a non-blocking pipe.
+
+A writer *thread* in the real-time loop's process shares its GIL: preempted by a
+neighbour while it holds the GIL, a normal-priority thread stalls the SCHED_FIFO
+loop for as long as it waits for a CPU (measured: p99 lateness of 3–12 ms with
+the writers under two CPU hogs, 14–21 µs without them). So is
+``multiprocessing.Queue``'s feeder thread. Here the loop's own thread pickles an
+item and writes it to a pipe with ``O_NONBLOCK``: nothing else in its process
+runs Python for it. What the pipe cannot take at once waits in a bounded backlog
+that the next ``send`` retries; past the bound an item is dropped and counted,
+never waited for. The writer process reads until the ``None`` sentinel or EOF
+(the runner died: the pipe closes with it, and what was written is kept).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import pickle
+import select
+import signal
+import struct
+from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import suppress
+from typing import Any
+
+from hil_bench.bus.isolation import die_with_parent
+
+_LEN = struct.Struct("<I")
+_F_SETPIPE_SZ = 1031  # Linux fcntl
+PIPE_BYTES = 1 << 20  # the pipe's own buffer: ≈5 s of trace rows, ≈4 s of traffic at 1 kHz
+BACKLOG_BYTES = 8 << 20  # what may wait in the loop's process on top of the pipe
+#: Stop signals sent to the whole process group are the runner's: it stops safely, then
+#: closes its writers. A writer starts with them blocked, then ignores them.
+GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+ORPHAN_GRACE_S = 10  # a writer whose runner died drains the pipe, then this at most
+
+
+class PipeSender:
+    """The loop's end of the pipe: ``send`` never blocks (see the module docstring)."""
+
+    def __init__(self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES) -> None:
+        self.fd = fd
+        self.backlog_bytes = backlog_bytes
+        self.sent = 0  # items handed to the pipe or its backlog
+        self.dropped = 0  # items refused: backlog full, or the reader gone
+        self.broken = False
+        self._pending: deque[memoryview] = deque()
+        self._pending_bytes = 0
+        os.set_blocking(fd, False)
+        with suppress(OSError):  # above /proc/sys/fs/pipe-max-size: the default 64 KiB
+            fcntl.fcntl(fd, _F_SETPIPE_SZ, PIPE_BYTES)
+
+    def send(self, payload: bytes, *, bounded: bool = True) -> bool:
+        """Queue one item; False (and counted) when it is dropped. ``bounded=False``: the
+        end-of-stream sentinel, which the backlog always takes."""
+        full = self._pending_bytes + _LEN.size + len(payload) > self.backlog_bytes
+        if self.broken or (full and bounded):
+            self.dropped += 1
+            return False
+        self._pending.append(memoryview(_LEN.pack(len(payload)) + payload))
+        self._pending_bytes += _LEN.size + len(payload)
+        self.sent += 1
+        self.pump()
+        return True
+
+    def pump(self) -> None:
+        """Write what the pipe takes now."""
+        while self._pending:
+            head = self._pending[0]
+            try:
+                n = os.write(self.fd, head)
+            except BlockingIOError:
+                return
+            except BrokenPipeError:  # the writer process is gone: all of it is lost
+                self._lose_pending()
+                return
+            self._pending_bytes -= n
+            if n < len(head):
+                self._pending[0] = head[n:]
+                return
+            self._pending.popleft()
+
+    def _lose_pending(self) -> None:
+        self.broken = True
+        self.dropped += sum(1 for _ in self._pending)  # items, counted as they were queued
+        self._pending.clear()
+        self._pending_bytes = 0
+
+    def drain(self, timeout_s: float) -> bool:
+        """Out of the loop: wait until the backlog is in the pipe (False: it was not)."""
+        waited = 0.0
+        while self._pending and not self.broken and waited < timeout_s:
+            select.select([], [self.fd], [], 0.05)
+            waited += 0.05
+            self.pump()
+        if self._pending:
+            self._lose_pending()
+            return False
+        return not self.broken
+
+
+def read_items(fd: int) -> Iterator[Any]:
+    """The writer's end: the unpickled items, up to the ``None`` sentinel or EOF."""
+    buf = bytearray()
+    while True:
+        while len(buf) >= _LEN.size:
+            (n,) = _LEN.unpack_from(buf)
+            if len(buf) < _LEN.size + n:
+                break
+            item = pickle.loads(buf[_LEN.size : _LEN.size + n])
+            del buf[: _LEN.size + n]
+            if item is None:
+                return
+            yield item
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            return
+        buf += chunk
+
+
+class WriterProcess:
+    """``target(items, *args)`` in a child process; its return value comes back on ``close``.
+
+    ``fork``: a forked child (no imports, starts at once; only where this process has
+    no other thread); otherwise a spawned one.
+    """
+
+    def __init__(
+        self,
+        target: Callable[..., Any],
+        args: tuple[Any, ...],
+        *,
+        name: str,
+        fork: bool = False,
+        backlog_bytes: int = BACKLOG_BYTES,
+    ) -> None:
+        import multiprocessing
+
+        ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
+        data_r, self._data_w = ctx.Pipe(duplex=False)
+        self._result, result_w = ctx.Pipe(duplex=False)
+        # Blocked, not ignored, here: a signal meanwhile stays pending for the runner.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, GROUP_SIGNALS)
+        try:
+            self.proc = ctx.Process(
+                target=_child,
+                name=name,
+                args=(target, data_r, result_w, (self._data_w, self._result), args, os.getpid()),
+                daemon=True,
+            )
+            self.proc.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        data_r.close()
+        result_w.close()
+        self.sender = PipeSender(self._data_w.fileno(), backlog_bytes=backlog_bytes)
+
+    def send(self, item: Any) -> bool:
+        """From the loop: pickle and queue; never blocks (False: dropped, counted)."""
+        return self.sender.send(pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL))
+
+    @property
+    def dropped(self) -> int:
+        return self.sender.dropped
+
+    def close(self, timeout_s: float = 60.0) -> tuple[bool, Any]:
+        """Send the sentinel, wait for the result: (True, result), or (False, why not)."""
+        if self._data_w.closed:
+            return False, "closed twice"
+        self.sender.send(pickle.dumps(None), bounded=False)
+        self.sender.drain(timeout_s)
+        self._data_w.close()  # EOF as well, should the sentinel have been dropped
+        try:
+            ok = self._result.poll(timeout_s)
+            answer: tuple[bool, Any] = (True, self._result.recv()) if ok else (False, None)
+        except (EOFError, OSError):  # it died without an answer
+            answer = (False, None)
+        if not answer[0]:
+            self.proc.terminate()
+        self.proc.join(5.0)
+        self._result.close()
+        return answer
+
+
+def _child(
+    target: Callable[..., Any],
+    data_r: Any,
+    result_w: Any,
+    parents_ends: tuple[Any, ...],
+    args: tuple[Any, ...],
+    parent: int,
+) -> None:  # pragma: no cover - runs in the writer process
+    """A forked child holds the parent's ends too: closed, or EOF would never come."""
+    for end in parents_ends:
+        end.close()
+
+    def on_term(signum: int, frame: Any) -> None:
+        if os.getppid() != parent:  # the runner died: drain the pipe to EOF, then end
+            signal.alarm(ORPHAN_GRACE_S)
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, on_term)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, GROUP_SIGNALS)
+    die_with_parent(parent)
+    result = target(read_items(data_r.fileno()), *args)
+    result_w.send(result)
+
+
+__all__ = ["PipeSender", "WriterProcess", "read_items"]
