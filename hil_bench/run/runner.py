@@ -431,7 +431,10 @@ class Runner:
             own = True
         self.rec.trace = self.trace
         if run_dir is not None and opt.canlog:
-            self.canlog = TrafficLog(run_dir / f"traffic{opt.canlog}", epoch_s=time.time())
+            # real time: a writer process (no thread of this process may hold the GIL)
+            self.canlog = TrafficLog(
+                run_dir / f"traffic{opt.canlog}", epoch_s=time.time(), process=not self.lockstep
+            )
         return own
 
     # -- the run -----------------------------------------------------------------------
