@@ -43,7 +43,7 @@ class PipeSender:
     def __init__(self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES) -> None:
         self.fd = fd
         self.backlog_bytes = backlog_bytes
-        self.sent = 0  # items handed to the pipe or its backlog
+        self.sent = 0  # items in the pipe or its backlog (lost ones move to ``dropped``)
         self.dropped = 0  # items refused: backlog full, or the reader gone
         self.broken = False
         self._pending: deque[memoryview] = deque()
@@ -53,17 +53,19 @@ class PipeSender:
             fcntl.fcntl(fd, _F_SETPIPE_SZ, PIPE_BYTES)
 
     def send(self, payload: bytes, *, bounded: bool = True) -> bool:
-        """Queue one item; False (and counted) when it is dropped. ``bounded=False``: the
-        end-of-stream sentinel, which the backlog always takes."""
-        full = self._pending_bytes + _LEN.size + len(payload) > self.backlog_bytes
+        """Queue one item; False (and counted) when it is dropped. The backlog bounds what
+        waits behind an item already started (a started item is never cut: the stream
+        would tear). ``bounded=False``: the end-of-stream sentinel, always taken."""
+        size = _LEN.size + len(payload)
+        full = bool(self._pending) and self._pending_bytes + size > self.backlog_bytes
         if self.broken or (full and bounded):
             self.dropped += 1
             return False
         self._pending.append(memoryview(_LEN.pack(len(payload)) + payload))
-        self._pending_bytes += _LEN.size + len(payload)
+        self._pending_bytes += size
         self.sent += 1
         self.pump()
-        return True
+        return not self.broken
 
     def pump(self) -> None:
         """Write what the pipe takes now."""
@@ -84,7 +86,8 @@ class PipeSender:
 
     def _lose_pending(self) -> None:
         self.broken = True
-        self.dropped += sum(1 for _ in self._pending)  # items, counted as they were queued
+        self.dropped += len(self._pending)  # whole items: a started one is lost too
+        self.sent -= len(self._pending)
         self._pending.clear()
         self._pending_bytes = 0
 

@@ -1,0 +1,78 @@
+"""Real time: no writer thread in the loop's process; a writer that falls behind loses
+batches, counted and reported, and never holds up the loop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from hil_bench.output.trace import SERIES, ProcessTrace, TraceBuffer
+from hil_bench.run.runner import RunOptions, run_scenario
+from hil_bench.scenario.schema import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "scenarios" / "glass_plate_contact.yaml"
+# the in-process emulator's DSP thread runs beside the loop under the same policy
+ALLOWED_THREADS = {"MainThread", "firmware-emulator"}
+
+
+def test_a_realtime_loop_runs_with_no_writer_thread_in_its_process(tmp_path: Path) -> None:
+    """Regression: the traffic log's thread and the recording queue's feeder thread ran in
+    the loop's process at normal priority; preempted holding the GIL, they stalled it."""
+    seen: list[set[str]] = []
+
+    def on_phase(name: str) -> None:
+        if name == "running":  # after the first cycle: every writer has had items
+            seen.append({t.name for t in threading.enumerate()})
+
+    sc = load_scenario(PAPER, ["mode=realtime", "dsp.watchdog_ms=100"])
+    r = run_scenario(
+        sc,
+        RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.05, on_phase=on_phase),
+    )
+    assert seen and seen[0] <= ALLOWED_THREADS, seen
+    assert r.report.traffic_log == "traffic.log" and r.report.recording == "trace.rrd"
+    assert not r.report.artifact_errors and r.report.recording_error is None
+
+
+def _rows(n: int) -> TraceBuffer:
+    buf = TraceBuffer(n)
+    buf.data[:] = 0.0
+    buf.data[:, 0] = np.arange(n) * 1e-3
+    return buf
+
+
+def test_batches_a_stalled_recording_writer_cannot_take_are_dropped_and_reported(
+    tmp_path: Path,
+) -> None:
+    trace = ProcessTrace(tmp_path / "trace.rrd", flush_rows=100)
+    trace._writer.sender.backlog_bytes = 0  # only the pipe's own buffer
+    pid = trace._writer.proc.pid
+    os.kill(pid, signal.SIGSTOP)  # the writer falls behind: it reads nothing
+    n = 0
+    try:
+        while trace.dropped == 0:
+            assert n < 1_000_000, "a 1 MiB pipe never filled"
+            buf = _rows(100)
+            buf.rows = 100
+            trace._flushed = 0
+            trace.rows_ready(buf)
+            n += 1
+        dropped = trace.dropped
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    trace.close()
+    assert dropped > 0
+    assert isinstance(trace.error, RuntimeError)
+    assert f"{dropped} row batches or events not recorded" in str(trace.error)
+    # what was not dropped is in the file, and the file is complete
+    per_entity = 0
+    for chunk in rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream():
+        if str(chunk.entity_path) == "/" + next(iter(SERIES)) and not chunk.is_static:
+            per_entity += chunk.to_record_batch().num_rows
+    assert per_entity == 100 * (n - dropped)
