@@ -186,6 +186,18 @@ class WriterProcess:
         self._result.close()
         return answer
 
+    def close_error(self, what: str, lost: str | None) -> RuntimeError | None:
+        """``close``, then what went wrong as one error for the report, or None (also when
+        closed before): ``what`` names the writer, ``lost`` says what was dropped."""
+        answered, message = self.close()
+        if not answered:
+            if message == "closed twice":
+                return None
+            message = f"{what} did not finish"
+        if lost:
+            message = f"{message}; {lost}" if message else lost
+        return RuntimeError(message) if message else None
+
 
 def _child(
     target: Callable[..., Any],

@@ -261,13 +261,9 @@ class TrafficLog:
         if self._proc is None or self.error is not None:
             return
         self._send_batch()
-        answered, message = self._proc.close()
-        if not answered:
-            if message == "closed twice":
-                return
-            message = "the traffic log's writer process did not finish"
-        if self.dropped:
-            lost = f"{self.dropped} of {self.count} frames not logged (the writer fell behind)"
-            message = f"{message}; {lost}" if message else lost
-        if message:
-            self.error = RuntimeError(message)
+        lost = f"{self.dropped} of {self.count} frames not logged (the writer fell behind)"
+        error = self._proc.close_error(
+            "the traffic log's writer process", lost if self.dropped else None
+        )
+        if error is not None:
+            self.error = error

@@ -701,15 +701,11 @@ class ProcessTrace:
             self._send_rows(buf, root)
         self._flushed = 0
 
-    def close(self, timeout_s: float = 60.0) -> None:
+    def close(self) -> None:
         """Idempotent. Drops, a writer that did not answer, or its own error: ``error``."""
-        answered, message = self._writer.close(timeout_s)
-        if not answered:
-            if message == "closed twice":
-                return
-            message = "the recording's writer process did not finish"
-        if self.dropped:
-            lost = f"{self.dropped} row batches or events not recorded (the writer fell behind)"
-            message = f"{message}; {lost}" if message else lost
-        if message:
-            self.error = RuntimeError(message)
+        lost = f"{self.dropped} row batches or events not recorded (the writer fell behind)"
+        error = self._writer.close_error(
+            "the recording's writer process", lost if self.dropped else None
+        )
+        if error is not None:
+            self.error = error

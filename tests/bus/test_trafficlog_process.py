@@ -115,3 +115,18 @@ def test_frames_the_stalled_writer_cannot_take_are_dropped_counted_and_reported(
     assert dropped > 0
     assert isinstance(log.error, RuntimeError) and f"{dropped} of {k} frames" in str(log.error)
     assert len(list(can.LogReader(str(tmp_path / "traffic.log")))) == k - dropped
+
+
+def test_a_writer_process_that_died_is_reported_and_never_blocks_the_loop(tmp_path: Path):
+    log = TrafficLog(tmp_path / "traffic.log", epoch_s=0.0, process=True)
+    assert log._proc is not None
+    log._proc.proc.kill()
+    log._proc.proc.join()  # gone: its end of the pipe is closed
+    for k in range(200):  # a few batches: every write now meets a broken pipe
+        log.add(_frame(k), is_rx=False, t_s=k * 1e-3)
+    log.close()
+    log.close()  # idempotent
+    assert log.dropped >= 128  # the full batches; the last one goes at close
+    assert isinstance(log.error, RuntimeError)
+    assert "writer process did not finish" in str(log.error)
+    assert f"{log.dropped} of 200 frames not logged" in str(log.error)
