@@ -122,7 +122,7 @@ def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
         print(f"{head} error: {r['error']} |||||||", flush=True)
         return
     print(
-        f"{head}  {r['granted']} | {r['p99']} | "
+        f"{head} {r['granted']} | {r['p99']} | "
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {r['missed']} | {r['aborted'] or 'no'} |",
         flush=True,
