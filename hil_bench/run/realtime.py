@@ -13,8 +13,9 @@ priority and the run goes on (and says so).
 
 The OS calls are behind ``OsApi`` so tests drive the policy with a fake.
 Only the calling thread is changed (Linux scheduling and affinity are per
-thread): the traffic-log thread and the Rerun writer process keep normal
-priority. Keep this module light: the reference floor process imports it.
+thread): the traffic log's and the recording's writer processes keep normal
+priority, and no thread of the loop's process but an in-process DSP's may hold its
+GIL (``hil_bench.bus.spool``). Keep this module light: the reference floor process imports it.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ _POLICIES: dict[str, int] = {
     "fifo": getattr(os, "SCHED_FIFO", 1),
     "rr": getattr(os, "SCHED_RR", 2),
 }
-# Threads and processes started while the loop runs (multiprocessing's queue feeder starts
-# on first use) must not inherit SCHED_FIFO: the writers stay at normal priority.
+# Threads and processes started while the loop runs must not inherit SCHED_FIFO: a
+# writer started late stays at normal priority.
 _RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0x40000000)
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 _RLIMIT_RTTIME = getattr(resource, "RLIMIT_RTTIME", 15)

@@ -18,17 +18,18 @@ from hil_bench.scenario.schema import load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "scenarios" / "glass_plate_contact.yaml"
 # the in-process emulator's DSP thread runs beside the loop under the same policy
-ALLOWED_THREADS = {"MainThread", "firmware-emulator"}
+ALLOWED_THREADS = {"firmware-emulator"}
 
 
 def test_a_realtime_loop_runs_with_no_writer_thread_in_its_process(tmp_path: Path) -> None:
     """Regression: the traffic log's thread and the recording queue's feeder thread ran in
     the loop's process at normal priority; preempted holding the GIL, they stalled it."""
     seen: list[set[str]] = []
+    before = set(threading.enumerate())  # other tests' threads in this process are not the run's
 
     def on_phase(name: str) -> None:
         if name == "running":  # after the first cycle: every writer has had items
-            seen.append({t.name for t in threading.enumerate()})
+            seen.append({t.name for t in threading.enumerate() if t not in before})
 
     sc = load_scenario(PAPER, ["mode=realtime", "dsp.watchdog_ms=100"])
     r = run_scenario(
