@@ -2,9 +2,9 @@
 
 A writer *thread* in the real-time loop's process shares its GIL: preempted by a
 neighbour while it holds the GIL, a normal-priority thread stalls the SCHED_FIFO
-loop for as long as it waits for a CPU (measured: p99 lateness of 3–12 ms with
-the writers under two CPU hogs, 14–21 µs without them). So is
-``multiprocessing.Queue``'s feeder thread. Here the loop's own thread pickles an
+loop for as long as it waits for a CPU (measured under two CPU hogs: p99 lateness
+of 0.25–12 ms with either writer thread, 14–21 µs with none); a
+``multiprocessing.Queue``'s feeder thread is one too. Here the loop's own thread pickles an
 item and writes it to a pipe with ``O_NONBLOCK``: nothing else in its process
 runs Python for it. What the pipe cannot take at once waits in a bounded backlog
 that the next ``send`` retries; past the bound an item is dropped and counted,
