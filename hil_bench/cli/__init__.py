@@ -7,6 +7,7 @@ input or set-up (a malformed scenario, an unknown bus, a missing peer);
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import os
@@ -38,6 +39,8 @@ class LazyGroup(click.Group):
     """click's group with the commands imported on first use (click's documented pattern)."""
 
     invoked: str | None = None  # the command that ran, for ``entry``
+    #: Set by ``entry``: the cyclic collector is off until the command's module is imported.
+    collector_paused = False
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted({*COMMANDS, *super().list_commands(ctx)})
@@ -53,6 +56,8 @@ class LazyGroup(click.Group):
         if cmd_name in COMMANDS:
             module, attr = COMMANDS[cmd_name]
             cmd = getattr(importlib.import_module(module), attr)
+            if LazyGroup.collector_paused:
+                resume_collector()
             assert isinstance(cmd, click.Command)
             return cmd
         return super().get_command(ctx, cmd_name)
@@ -79,6 +84,20 @@ def main() -> None:
     """
 
 
+def resume_collector() -> None:
+    """Freeze what the start-up made, then turn the cyclic collector back on.
+
+    Start-up makes ≈10^5 objects that live as long as the process (pydantic's schemas,
+    numpy, python-can, the DBC) and ≈800 objects of cyclic garbage. Collections
+    during the import, and the full ones the run triggers later, would only walk them
+    again: off, then frozen, saves ≈3 % of the instructions of ``hil-bench run`` and 2 %
+    of its recording writer's (forked, it inherits the frozen objects).
+    """
+    LazyGroup.collector_paused = False
+    gc.freeze()
+    gc.enable()
+
+
 # Commands that close and flush every artifact (report, traffic log, recording, JUnit)
 # before they return, so the interpreter's teardown (≈0.12 s here) can be skipped.
 FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces"})
@@ -86,6 +105,8 @@ FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "in
 
 def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
+    gc.disable()  # until the command is imported (``resume_collector``)
+    LazyGroup.collector_paused = True
     try:
         main.main(prog_name="hil-bench")
         code: object = 0

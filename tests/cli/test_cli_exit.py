@@ -60,3 +60,19 @@ def test_run_does_not_import_the_other_commands():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_the_collector_is_off_for_the_start_up_and_on_for_the_command():
+    """``entry`` turns the cyclic collector off until the command's module is imported,
+    then freezes what the start-up made and turns it back on: the run itself collects."""
+    code = (
+        "import atexit, gc, sys\n"
+        "from hil_bench.cli import entry\n"
+        "atexit.register(lambda: print(gc.isenabled(), gc.get_freeze_count()))\n"
+        "sys.argv = ['hil-bench', 'soak', '--help']\n"  # not a fast exit: atexit runs
+        "entry()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    enabled, frozen = out.stdout.split()[-2:]
+    assert enabled == "True"
+    assert int(frozen) > 10_000  # the imported modules' objects
