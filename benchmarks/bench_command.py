@@ -25,11 +25,14 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import resource, sys, time
 t0 = time.perf_counter()
-from hil_bench.cli import main
-try:
-    main.main(args=sys.argv[1:], prog_name="hil-bench", standalone_mode=False)
-except SystemExit:
-    pass
+from hil_bench import cli
+if hasattr(cli, "run_main"):  # as the console script runs it (its start-up included)
+    cli.run_main(sys.argv[1:])
+else:  # an older checkout
+    try:
+        cli.main.main(args=sys.argv[1:], prog_name="hil-bench", standalone_mode=False)
+    except SystemExit:
+        pass
 own = resource.getrusage(resource.RUSAGE_SELF)
 kids = resource.getrusage(resource.RUSAGE_CHILDREN)
 import os, hil_bench

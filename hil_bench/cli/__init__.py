@@ -103,15 +103,20 @@ def resume_collector() -> None:
 FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces"})
 
 
-def entry() -> None:
-    """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
+def run_main(args: list[str] | None = None) -> object:
+    """``main`` as the console script runs it; returns the exit code (``benchmarks/``)."""
     gc.disable()  # until the command is imported (``resume_collector``)
     LazyGroup.collector_paused = True
     try:
-        main.main(prog_name="hil-bench")
-        code: object = 0
+        main.main(args=args, prog_name="hil-bench")
     except SystemExit as exc:
-        code = exc.code
+        return exc.code
+    return 0
+
+
+def entry() -> None:
+    """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
+    code = run_main()
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
         # a spawned writer process (real time): its queues' semaphores are the resource
         # tracker's until multiprocessing's finalizers unregister them. A forked writer's
