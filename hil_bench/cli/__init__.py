@@ -90,8 +90,8 @@ def resume_collector() -> None:
     Start-up makes ≈10^5 objects that live as long as the process (pydantic's schemas,
     numpy, python-can, the DBC) and ≈800 objects of cyclic garbage. Collections
     during the import, and the full ones the run triggers later, would only walk them
-    again: off, then frozen, saves ≈3 % of the instructions of ``hil-bench run`` and 2 %
-    of its recording writer's (forked, it inherits the frozen objects).
+    again: off, then frozen, saves ≈1 % of the instructions of ``hil-bench run``'s own
+    process and 2 % of its recording writer's (forked, it inherits the frozen objects).
     """
     LazyGroup.collector_paused = False
     gc.freeze()
