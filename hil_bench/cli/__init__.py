@@ -7,6 +7,7 @@ input or set-up (a malformed scenario, an unknown bus, a missing peer);
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import os
@@ -38,6 +39,8 @@ class LazyGroup(click.Group):
     """click's group with the commands imported on first use (click's documented pattern)."""
 
     invoked: str | None = None  # the command that ran, for ``entry``
+    #: Set by ``entry``: the cyclic collector is off until the command's module is imported.
+    collector_paused = False
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted({*COMMANDS, *super().list_commands(ctx)})
@@ -53,6 +56,8 @@ class LazyGroup(click.Group):
         if cmd_name in COMMANDS:
             module, attr = COMMANDS[cmd_name]
             cmd = getattr(importlib.import_module(module), attr)
+            if LazyGroup.collector_paused:
+                resume_collector()
             assert isinstance(cmd, click.Command)
             return cmd
         return super().get_command(ctx, cmd_name)
@@ -79,18 +84,39 @@ def main() -> None:
     """
 
 
+def resume_collector() -> None:
+    """Freeze what the start-up made, then turn the cyclic collector back on.
+
+    Start-up makes ≈10^5 objects that live as long as the process (pydantic's schemas,
+    numpy, python-can, the DBC) and ≈800 objects of cyclic garbage. Collections
+    during the import, and the full ones the run triggers later, would only walk them
+    again: off, then frozen, saves ≈1 % of the instructions of ``hil-bench run``'s own
+    process and 2 % of its recording writer's (forked, it inherits the frozen objects).
+    """
+    LazyGroup.collector_paused = False
+    gc.freeze()
+    gc.enable()
+
+
 # Commands that close and flush every artifact (report, traffic log, recording, JUnit)
 # before they return, so the interpreter's teardown (≈0.12 s here) can be skipped.
 FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces"})
 
 
+def run_main(args: list[str] | None = None) -> object:
+    """``main`` as the console script runs it; returns the exit code (``benchmarks/``)."""
+    gc.disable()  # until the command is imported (``resume_collector``)
+    LazyGroup.collector_paused = True
+    try:
+        main.main(args=args, prog_name="hil-bench")
+    except SystemExit as exc:
+        return exc.code
+    return 0
+
+
 def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
-    try:
-        main.main(prog_name="hil-bench")
-        code: object = 0
-    except SystemExit as exc:
-        code = exc.code
+    code = run_main()
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
         # a spawned writer process (real time): its queues' semaphores are the resource
         # tracker's until multiprocessing's finalizers unregister them. A forked writer's
