@@ -142,6 +142,18 @@ class Actuator2Params(ActuatorParams):
         doc="Viscous friction on actuator velocity: actuator 1's + 4 % (the actuators differ "
         "on purpose; a larger difference loads joint 1 in every flexion move).",
     )
+    load_friction_coeff: float = param(
+        0.13,
+        unit="1",
+        ge=0.0,
+        le=0.5,
+        doc="Load-dependent friction of actuator 2's drive train (gear efficiency 80-90 % → "
+        "0.05-0.2, estimate): a more efficient gear than actuator 1's 0.2 (the actuators differ "
+        "on purpose). With equal coefficients a flexion stick-slip moves both actuators at once "
+        "and Controller 2's torque loop hunts by ≈±10 N·mm; with unequal ones they break away "
+        "one at a time, in smaller steps. Sensitive: 0.16 gave Controller 2 the hunting back, "
+        "0.10 took its joint 1 RMSE down to 0.53 of the paper's (5 seeds).",
+    )
     torque_gain: float = param(
         0.96,
         unit="1",
@@ -327,12 +339,14 @@ class SensorParams(Declared):
         doc="Actuator-side encoder quantum; docs/design.md §4.",
     )
     torque_noise_sigma_nmm: float = param(
-        12.0,
+        11.0,
         unit="N·mm",
         ge=0.0,
         le=100.0,
         doc="Raw white noise of the torque chain before its low-pass (strain gauges near PWM "
-        "motor drives: σ 5-12 N·mm, estimate); ≈4.7 N·mm after the 50 Hz low-pass.",
+        "motor drives: σ 5-12 N·mm, estimate); ≈4.3 N·mm after the 50 Hz low-pass. Most of "
+        "the joint 1 torque variation (max - min of the abduction sensor) is this noise; at "
+        "5 that figure fell to 0.4 of the paper's.",
     )
     torque_lsb_nmm: float = param(
         0.25,
@@ -393,12 +407,14 @@ class SensorParams(Declared):
         "cross-sensitivity of a 2-DoF joint, 1-5 % is typical, estimate). 0 = off.",
     )
     delay_cycles: int = param(
-        1,
+        2,
         unit="cycles",
         ge=0,
         le=10,
         doc="Host↔DSP delay: the DSP answers a command with the sample of this many periods "
-        "earlier (ADC, filter and frame latency; 1-3 ms, estimate). 0 = off.",
+        "earlier (ADC, filter and frame latency; 1-3 ms, estimate). 0 = off. 2, as the first "
+        "prototype had: with 1, Controller 1's two integral loops hunted too little for the "
+        "paper's joint 2 error (RMSE ratio 0.66).",
     )
 
 

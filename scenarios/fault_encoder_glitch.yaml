@@ -14,8 +14,8 @@ plant:
 faults:
   - {kind: encoder_glitch, at_cycle: 500, duration_s: 0.001, counts: 500, actuator: 1}
 expect:
-  # within 1 cycle: the DSP answers with the sample of one period ago (plant.sensors.delay_cycles)
-  detections: [{name: encoder_jump, within_cycles: 1}]
+  # within 2 cycles: the DSP answers with the sample of two periods ago (plant.sensors.delay_cycles)
+  detections: [{name: encoder_jump, within_cycles: 2}]
   # Re-derived for the hand-like plant (issue 11): its viscous friction alone lags the
   # 20 deg/s flexion ramp by ≈0.45°, so the bound sits above that lag.
   ride_through: {max_position_error_deg: 0.8}

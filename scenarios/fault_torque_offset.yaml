@@ -16,6 +16,6 @@ plant:
 faults:
   - {kind: torque_offset, at_s: 0.5, joint: 2, offset_nmm: -80}
 expect:
-  # within 1 cycle: the DSP answers with the sample of one period ago (plant.sensors.delay_cycles)
-  detections: [{name: torque_implausible, within_cycles: 1}]
+  # within 2 cycles: the DSP answers with the sample of two periods ago (plant.sensors.delay_cycles)
+  detections: [{name: torque_implausible, within_cycles: 2}]
   host_stop: true

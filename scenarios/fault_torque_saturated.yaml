@@ -16,6 +16,6 @@ plant:
 faults:
   - {kind: torque_saturated, at_s: 2.0, joint: 2}
 expect:
-  # within 1 cycle: the DSP answers with the sample of one period ago (plant.sensors.delay_cycles)
-  detections: [{name: torque_out_of_range, within_cycles: 1}]
+  # within 2 cycles: the DSP answers with the sample of two periods ago (plant.sensors.delay_cycles)
+  detections: [{name: torque_out_of_range, within_cycles: 2}]
   host_stop: true

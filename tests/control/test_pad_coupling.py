@@ -55,3 +55,23 @@ def test_holding_abduction_in_position_removes_that_part(light_pad: str) -> None
         "controller.kind=conventional", "controller.ingredients.selection=true", light_pad
     )
     assert held < c1, (held, c1)
+
+
+@pytest.mark.slow
+def test_unequal_load_friction_of_the_actuators_calms_controller2_flexion_loop() -> None:
+    """With equal load-dependent friction a flexion stick-slip breaks both actuators away at
+    once and Controller 2's torque loop hunts; with the defaults' unequal coefficients (the
+    actuators differ on purpose) they break away one at a time and its joint 2 error is smaller
+    (firmware_emulator.params, actuator2.load_friction_coeff)."""
+    unequal = _j2_rmse("controller.kind=hybrid")
+    equal = _j2_rmse("controller.kind=hybrid", "plant.actuator2.load_friction_coeff=0.2")
+    assert unequal < equal, (unequal, equal)
+
+
+@pytest.mark.slow
+def test_the_dsp_delay_raises_controller1_joint2_error() -> None:
+    """Controller 1's two integral loops (flexion and zero-torque abduction) hunt more with
+    the defaults' 2 cycles of DSP delay than with 1 (sensors.delay_cycles)."""
+    two = _j2_rmse("controller.kind=conventional")
+    one = _j2_rmse("controller.kind=conventional", "plant.sensors.delay_cycles=1")
+    assert two > one, (two, one)
