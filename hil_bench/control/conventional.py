@@ -14,6 +14,14 @@ definition (docs/design.md §3), documented as ours: it is the hybrid step of
 
 Because each is its own switch, an ablation can go from Controller 1 to
 Controller 2 one ingredient at a time (``ablation``).
+
+After the switch both controllers run the same flexion law, as the paper gives no
+other: its torque law ``u_f = K_fi ∫(T_d − T) dt + u_thr`` has no friction term or
+feed-forward, and its modifications act at the switch. The paper puts the joint 2
+difference on the actuators and the other DoF ("control signals averaged across
+actuators … inaccuracies due to differences in motor characteristics and friction";
+"unwanted force coupling … decoupled control"), so it has to arrive through the
+differential (docs/design.md §3).
 """
 
 from __future__ import annotations
