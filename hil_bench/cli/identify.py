@@ -39,7 +39,8 @@ Example (record on the real hand, then identify):
 @click.option(
     "--allow-partial",
     is_flag=True,
-    help="Write the plant file and exit 0 even when some parameters cannot be identified.",
+    help="Write the plant file and exit 0 even when the logs miss parameters they should give "
+    "(those identified only where the bus shows them never fail the command).",
 )
 def identify(
     logs: tuple[Path, ...], scenario_file: Path | None, out_path: Path, allow_partial: bool
@@ -49,7 +50,9 @@ def identify(
     LOGS are candump .log, .asc or .blf files written by runs of this bench (on the real hand:
     --emulator none --hardware). The scenarios/identification_*.yaml runs excite every
     parameter. A parameter the logs cannot pin down is named with the reason; unless
-    --allow-partial is given that is exit 2 and no plant file is written.
+    --allow-partial is given that is exit 2 and no plant file is written. The transmission
+    and plate stiffnesses, the plate's damping and the Stribeck velocities are identified
+    only where the bus shows them; otherwise they keep their defaults and do not fail it.
     """
     from firmware_emulator.params import PlantParams
     from hil_bench.experiments.identify import IdentifyError
@@ -92,7 +95,7 @@ def identify(
     write_json(stem.with_suffix(".json"), identify_json(ident, sources, data.cycles))
     fit_figure(ident, stem.with_suffix(".png"))
     stem.with_suffix(".md").write_text(identify_md(ident, sources, data.cycles, "identify.png"))
-    missing = ident.not_identified()
+    missing = ident.missing()
     if missing and not allow_partial:
         click.echo(
             f"cannot identify {len(missing)} parameter(s) from these logs (listed above); "

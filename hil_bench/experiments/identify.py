@@ -155,6 +155,24 @@ def _round(x: float) -> float | None:
     return float(f"{x:.6g}") if math.isfinite(x) else None
 
 
+#: Identified where the logs allow it and otherwise kept at the default, each with its
+#: reason, without failing the command: the bus shows them weakly or not at all. The
+#: transmission's stiffness shows only through the torque's second derivative (no link-side
+#: encoder); the plate is seen only in series with the transmission; no scenario can
+#: command the torque-mode chirp the plate's damping needs; and an actuator that
+#: stick-slips under the position loop below its Stribeck velocity never shows the knee.
+WHERE_IDENTIFIABLE = frozenset(
+    {
+        "transmission.abduction_stiffness_nmm_per_deg",
+        "transmission.flexion_stiffness_nmm_per_deg",
+        "plate.stiffness_nmm_per_deg",
+        "plate.damping_nmm_s_per_deg",
+        "actuator1.stribeck_velocity_deg_s",
+        "actuator2.stribeck_velocity_deg_s",
+    }
+)
+
+
 @dataclass
 class Fit:
     """Fit quality of one regression, with data and prediction for plots."""
@@ -190,6 +208,10 @@ class Identification:
 
     def not_identified(self) -> list[Estimate]:
         return [e for e in self.estimates if not e.identified]
+
+    def missing(self) -> list[Estimate]:
+        """What these logs should have given and did not (``WHERE_IDENTIFIABLE`` aside)."""
+        return [e for e in self.not_identified() if e.key not in WHERE_IDENTIFIABLE]
 
     def plant_mapping(self) -> dict[str, Any]:
         """The identified values as a nested ``plant:`` mapping (what every plant input takes),

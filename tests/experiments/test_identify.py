@@ -339,10 +339,10 @@ def test_identify_writes_a_plant_file_every_plant_input_accepts(
     truth_logs: list[Path], tmp_path: Path
 ) -> None:
     out = tmp_path / "plant.yaml"
-    res = CliRunner().invoke(
-        main, ["identify", *map(str, truth_logs), "--out", str(out), "--allow-partial"]
-    )
+    # the four shipped scenarios' logs are complete: no --allow-partial needed
+    res = CliRunner().invoke(main, ["identify", *map(str, truth_logs), "--out", str(out)])
     assert res.exit_code == 0, res.output
+    assert "not identified" in res.output  # what the bus cannot show is still named
     params = load_plant_params_file(out)  # what firmware-emulator --plant reads
     report = json.loads((tmp_path / "identify.json").read_text())
     for e in report["identified"]:
