@@ -12,13 +12,14 @@ capabilities real time needs), ``lo`` up with multicast on, and a route for
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Iterator
 from types import FrameType
 
 ENV_FLAG = "HIL_BENCH_ISOLATED"
@@ -52,6 +53,29 @@ def die_with_parent(parent_pid: int | None = None) -> None:  # pragma: no cover 
 def child_of_this_process() -> Callable[[], None]:
     """A ``preexec_fn`` for ``subprocess.Popen``: the child dies with this process."""
     return functools.partial(die_with_parent, os.getpid())
+
+
+@contextlib.contextmanager
+def children_shielded(
+    signals: Collection[int] = (signal.SIGINT,), *, tracker: bool = True
+) -> Iterator[None]:
+    """Processes started inside have ``signals`` blocked from their first instruction.
+
+    A terminal's Ctrl-C goes to the whole group: an interpreter still starting would die
+    of it with a "Fatal Python error" before it could ignore it. A blocked mask survives
+    fork and exec. ``tracker``: multiprocessing's resource tracker is started first,
+    because its first start unblocks SIGINT and SIGTERM in the calling thread, which let
+    the next child (the sweep's fork server) start unshielded.
+    """
+    if tracker:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()  # shields itself while it starts
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def isolated_argv(argv: list[str]) -> list[str]:

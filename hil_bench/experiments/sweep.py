@@ -73,7 +73,6 @@ import math
 import multiprocessing
 import os
 import signal
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,7 +82,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from hil_bench.bus.isolation import die_with_parent
+from hil_bench.bus.isolation import children_shielded, die_with_parent
 from hil_bench.core.yamlsource import YamlSourceError, load_value
 from hil_bench.output.sections import FaultSeen, SwitchSummary
 from hil_bench.output.trace import COL, COLUMNS, RerunTrace, TraceBuffer
@@ -528,26 +527,19 @@ def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
 def _execute_processes(specs: Sequence[JobSpec], workers: int) -> Iterator[dict[str, Any]]:
     """Run ``specs`` on a pool of ``workers`` processes (from ``pool_context``).
 
-    A terminal's Ctrl-C reaches the whole process group. A worker (or
-    multiprocessing's resource tracker) still importing when it comes would print a
-    traceback before it could ignore it, so they are started with SIGINT blocked: the
-    mask is inherited from their first instruction on. In this process the Ctrl-C is
-    only deferred: it is raised when the mask is lifted, with the pool there to stop.
+    A terminal's Ctrl-C reaches the whole process group. The fork server (an interpreter
+    this process execs) and the workers it forks are started with SIGINT blocked
+    (``children_shielded``): none of them can die of it, or print a traceback, while it
+    starts. This process handles the Ctrl-C (in its main thread, wherever it lands) and
+    stops the pool.
     """
-    block = threading.current_thread() is threading.main_thread()
     pool: cf.ProcessPoolExecutor | None = None
-    if block:
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        try:
-            ctx = pool_context()
+        with children_shielded():
             pool = cf.ProcessPoolExecutor(
-                max_workers=workers, mp_context=ctx, initializer=_worker_init
+                max_workers=workers, mp_context=pool_context(), initializer=_worker_init
             )
             futures = [pool.submit(run_job, s) for s in specs]
-        finally:
-            if block:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a Ctrl-C lands here
         for fut in cf.as_completed(futures):
             yield fut.result()
     except BaseException:

@@ -112,6 +112,39 @@ def test_ctrl_c_twice_in_a_sweep_spills_no_traceback(tmp_path, when):
         json.loads(line)  # what finished is kept, whole
 
 
+# Run in a fresh interpreter: the first start of multiprocessing's resource tracker in a
+# process is the one that unblocks SIGINT in the thread that starts it.
+FORK_SERVER_MASK = """
+import sys
+from multiprocessing import forkserver
+from pathlib import Path
+from hil_bench.experiments.sweep import JobSpec, execute
+paper = Path(sys.argv[1])
+text = paper.read_text(encoding="utf-8")
+short = ("duration_s=0.05", "expect={}")
+execute([JobSpec(i, text, str(paper), short) for i in range(2)], workers=2)
+status = Path(f"/proc/{forkserver._forkserver._forkserver_pid}/status").read_text()
+print(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("SigBlk:")))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_sweeps_fork_server_starts_with_ctrl_c_blocked():
+    """The fork server is a fresh interpreter the sweep execs in the terminal's group; a
+    Ctrl-C while it starts, before it ignores SIGINT itself, would end it with a "Fatal
+    Python error" on the terminal. It never changes its mask, so the mask it has now is the
+    one it was started with: SIGINT must be in it (and so in every worker it forks).
+    """
+    proc = subprocess.run(
+        [sys.executable, "-c", FORK_SERVER_MASK, str(PAPER)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout, 16) & (1 << (signal.SIGINT - 1)), proc.stdout
+
+
 def test_an_interrupted_soak_does_not_pass(monkeypatch):
     """Stopped between two runs, the soak is interrupted: it must not say PASS."""
     sc = load_scenario(PAPER, ["duration_s=0.05", "expect={}"])
