@@ -19,6 +19,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Callable, Collection, Iterator
 from types import FrameType
 
@@ -59,23 +60,42 @@ def child_of_this_process() -> Callable[[], None]:
 def children_shielded(
     signals: Collection[int] = (signal.SIGINT,), *, tracker: bool = True
 ) -> Iterator[None]:
-    """Processes started inside have ``signals`` blocked from their first instruction.
+    """Start child processes inside: none of them, nor this process, is cut short by ``signals``.
 
     A terminal's Ctrl-C goes to the whole group: an interpreter still starting would die
-    of it with a "Fatal Python error" before it could ignore it. A blocked mask survives
-    fork and exec. ``tracker``: multiprocessing's resource tracker is started first,
-    because its first start unblocks SIGINT and SIGTERM in the calling thread, which let
-    the next child (the sweep's fork server) start unshielded.
-    """
-    if tracker:
-        from multiprocessing import resource_tracker
+    of it with a "Fatal Python error" before it could ignore it, so ``signals`` are
+    blocked (a mask survives fork and exec). ``tracker``: multiprocessing's resource
+    tracker is started first, because its first start unblocks SIGINT and SIGTERM in the
+    calling thread (which let the sweep's fork server start unshielded).
 
-        resource_tracker.ensure_running()  # shields itself while it starts
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    In the main thread the Python handlers of ``signals`` are also deferred to the end:
+    other threads do not block them, and a handler raising ``KeyboardInterrupt`` half-way
+    through a start would leave a child nobody stops (or land in a callback that can only
+    print it). The first signal that came runs its handler when the block ends.
+    """
+    came: list[int] = []
+    deferred: dict[int, Callable[[int, FrameType | None], object]] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in signals:
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                deferred[sig] = handler
+                signal.signal(sig, lambda signum, frame: came.append(signum))
     try:
-        yield
+        if tracker:
+            from multiprocessing import resource_tracker
+
+            resource_tracker.ensure_running()  # shields itself while it starts
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in deferred.items():
+            signal.signal(sig, handler)
+        if came:
+            deferred[came[0]](came[0], None)
 
 
 def isolated_argv(argv: list[str]) -> list[str]:

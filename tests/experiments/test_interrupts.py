@@ -23,6 +23,7 @@ import pytest
 from bench_events import wait_for
 from click.testing import CliRunner
 
+from hil_bench.bus.isolation import children_shielded
 from hil_bench.cli import main
 from hil_bench.experiments import soak as soak_module
 from hil_bench.experiments.soak import soak
@@ -143,6 +144,41 @@ def test_the_sweeps_fork_server_starts_with_ctrl_c_blocked():
     )
     assert proc.returncode == 0, proc.stderr
     assert int(proc.stdout, 16) & (1 << (signal.SIGINT - 1)), proc.stdout
+
+
+def test_a_ctrl_c_while_children_start_is_handled_once_they_have_started():
+    """The main thread blocks SIGINT while it starts children, but another thread does not:
+    the Ctrl-C is delivered there and its handler would run in the main thread half-way
+    through a start (a worker started but not yet known to the pool, so never stopped).
+    The other thread (started before the block, so SIGINT is not blocked in it) sends the
+    signal to itself: it is delivered before ``pthread_kill`` returns, and the main thread
+    takes its pending handler on when it takes the interpreter back."""
+    seen: list[str] = []
+    go, sent = threading.Event(), threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        seen.append("handled")
+        raise KeyboardInterrupt
+
+    def ctrl_c_in_another_thread() -> None:
+        go.wait()
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+        sent.set()
+
+    old = signal.signal(signal.SIGINT, handler)
+    thread = threading.Thread(target=ctrl_c_in_another_thread)
+    thread.start()
+    try:
+        with pytest.raises(KeyboardInterrupt), children_shielded(tracker=False):
+            go.set()
+            sent.wait()
+            thread.join()
+            seen.append("started")
+    finally:
+        go.set()
+        thread.join()
+        signal.signal(signal.SIGINT, old)
+    assert seen == ["started", "handled"]
 
 
 def test_an_interrupted_soak_does_not_pass(monkeypatch):
