@@ -65,8 +65,9 @@ def children_shielded(
     A terminal's Ctrl-C goes to the whole group: an interpreter still starting would die
     of it with a "Fatal Python error" before it could ignore it, so ``signals`` are
     blocked (a mask survives fork and exec). ``tracker``: multiprocessing's resource
-    tracker is started first, because its first start unblocks SIGINT and SIGTERM in the
-    calling thread (which let the sweep's fork server start unshielded).
+    tracker is started here too (it ignores SIGINT and SIGTERM itself, not SIGHUP), and
+    the block renewed: its first start unblocks SIGINT and SIGTERM in the calling thread,
+    which let the sweep's fork server start unshielded.
 
     In the main thread the Python handlers of ``signals`` are also deferred to the end:
     other threads do not block them, and a handler raising ``KeyboardInterrupt`` half-way
@@ -82,12 +83,13 @@ def children_shielded(
                 deferred[sig] = handler
                 signal.signal(sig, lambda signum, frame: came.append(signum))
     try:
-        if tracker:
-            from multiprocessing import resource_tracker
-
-            resource_tracker.ensure_running()  # shields itself while it starts
         old = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
         try:
+            if tracker:
+                from multiprocessing import resource_tracker
+
+                resource_tracker.ensure_running()
+                signal.pthread_sigmask(signal.SIG_BLOCK, signals)  # what its start unblocked
             yield
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -702,16 +702,12 @@ class ProcessTrace:
         # The helper processes start with the stop signals blocked (the mask is inherited):
         # a terminal's SIGHUP or SIGINT to the whole group must not kill the writer or
         # multiprocessing's resource tracker before the runner has stopped safely.
-        # Blocked, not ignored, here: a signal meanwhile stays pending for the runner.
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _GROUP_SIGNALS)
-        try:
-            if not fork:  # a forked writer's queues are unlinked at once: no tracker needed
-                from multiprocessing import resource_tracker
+        # Blocked, not ignored, here: a signal meanwhile is the runner's, once started.
+        # A forked writer's queues are unlinked at once: no tracker needed.
+        from hil_bench.bus.isolation import children_shielded
 
-                resource_tracker.ensure_running()
+        with children_shielded(_GROUP_SIGNALS, tracker=not fork):
             self._start(ctx, path, root, spawn, connect, chunk_rows)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
     def _start(
         self,

@@ -146,6 +146,32 @@ def test_the_sweeps_fork_server_starts_with_ctrl_c_blocked():
     assert int(proc.stdout, 16) & (1 << (signal.SIGINT - 1)), proc.stdout
 
 
+# The mask of the thread that starts the real-time recording's (spawned) writer process.
+WRITER_MASK = """
+import signal
+from hil_bench.output import trace
+seen = []
+start = trace.ProcessTrace._start
+def spy(self, *args):
+    seen.append(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+    start(self, *args)
+trace.ProcessTrace._start = spy
+trace.ProcessTrace(None).close()
+print(*sorted(int(s) for s in seen[0]))
+"""
+
+
+def test_the_recording_writer_starts_with_the_group_signals_blocked():
+    """The same for a real-time run's recording writer: its explicit start of the resource
+    tracker had unblocked SIGINT and SIGTERM just before the writer was spawned."""
+    proc = subprocess.run(
+        [sys.executable, "-c", WRITER_MASK], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    blocked = {int(s) for s in proc.stdout.split()}
+    assert blocked >= {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}, proc.stdout
+
+
 def test_a_ctrl_c_while_children_start_is_handled_once_they_have_started():
     """The main thread blocks SIGINT while it starts children, but another thread does not:
     the Ctrl-C is delivered there and its handler would run in the main thread half-way
