@@ -8,7 +8,9 @@ Controller 1, see ``conventional``.
 One cycle:
 
 1. **Velocity** from the joint angles (``velocity``: backward difference +
-   first-order low-pass).
+   first-order low-pass) over the time between the samples it differentiates: a
+   held sample (``Measurement.sample`` unchanged: the DSP's answers are missing)
+   keeps the estimate, and the next new one spans the whole interval.
 2. **External torque** ``T = T_measured − ĝ(θ)`` on both DoFs (ĝ on flexion only;
    ``T_measured`` from the sensors, or from the last command if
    ``contact.torque_source = "command"``).
@@ -93,10 +95,16 @@ _MODE_NAME: tuple[str, str] = ("position", "torque")
 
 @dataclass(frozen=True, slots=True)
 class Measurement:
-    """What the controller gets each cycle: joint angles and joint torque sensor readings."""
+    """What the controller gets each cycle: joint angles and joint torque sensor readings.
+
+    ``sample`` numbers the samples: the same number as at the last step means that no
+    new one came (the host holds the last), so the angles have no new motion in them.
+    None: a new sample at every step.
+    """
 
     joint_deg: Pair
     joint_torque_nmm: Pair
+    sample: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,7 +168,9 @@ class ControllerState:
     applied_joint_nmm: Pair  # estimate of the joint torque delivered last cycle
     cycle: int
     derived: Derived = field(compare=False, repr=False)  # ``params`` flattened (hot path)
-    filter_dt_alpha: Pair = (-1.0, 1.0)  # (dt_s, alpha) of the velocity filter
+    filter_dt_alpha: Pair = (-1.0, 1.0)  # (span_s, alpha) of the velocity filter
+    prev_sample: int | None = None  # ``Measurement.sample`` of ``prev_joint_deg``
+    held_s: float = 0.0  # time from the step that took that sample to the last step
 
 
 class Derived:
@@ -321,19 +331,24 @@ def step(
     c = state.derived
     if c.params is not params:
         c = Derived(params)
-    alpha_pair = state.filter_dt_alpha
-    if dt_s != alpha_pair[0]:
-        alpha_pair = (dt_s, velocity.filter_alpha(c.cutoff_hz, dt_s))
-    alpha = alpha_pair[1]
     t_s = reference.t_s
     events: list[ControlEvent] = []
 
-    # 1. Velocity estimate.
+    # 1. Velocity estimate, over the time since the previous sample (0.0 + dt_s is exact).
     th1, th2 = measurement.joint_deg
-    p1, p2 = state.prev_joint_deg
     v1, v2 = state.velocity_deg_s
-    v1 = velocity.update(p1, th1, v1, dt_s, alpha)
-    v2 = velocity.update(p2, th2, v2, dt_s, alpha)
+    alpha_pair = state.filter_dt_alpha
+    sample = measurement.sample
+    span_s = state.held_s + dt_s
+    if sample is None or sample != state.prev_sample:
+        if span_s != alpha_pair[0]:
+            alpha_pair = (span_s, velocity.filter_alpha(c.cutoff_hz, span_s))
+        p1, p2 = state.prev_joint_deg
+        v1 = velocity.update(p1, th1, v1, span_s, alpha_pair[1])
+        v2 = velocity.update(p2, th2, v2, span_s, alpha_pair[1])
+        prev_joint, held_s = measurement.joint_deg, 0.0
+    else:  # the same sample again: no new motion to differentiate
+        prev_joint, held_s = state.prev_joint_deg, span_s
 
     # 2. External torque estimate T = T_measured − ĝ(θ).
     if c.use_sensor:
@@ -467,7 +482,7 @@ def step(
     new_state = ControllerState(
         phase,
         modes,
-        measurement.joint_deg,
+        prev_joint,
         vel,
         (i1, i2),
         (thr1, thr2),
@@ -482,6 +497,8 @@ def step(
         state.cycle + 1,
         c,
         alpha_pair,
+        sample,
+        held_s,
     )
     output = ControlOutput(
         (cmd1, cmd2),

@@ -71,6 +71,7 @@ class Link:
         self.meas: Measurement | None = None
         self.meas_rx_ns = 0
         self.meas_seq = 0  # sequence number of the command the latest answer answers
+        self.meas_count = 0  # valid measurements taken (``Measurement.sample``)
         self._enc: frames.Encoders | None = None
         self._trq: frames.JointTorques | None = None
         # the latest command
@@ -162,12 +163,15 @@ class Link:
         enc, trq = self._enc, self._trq
         if enc is not None and trq is not None and enc.cmd_counter == trq.cmd_counter:
             meas = Measurement(
-                transmission.actuator_to_joint_angle(enc.actuator_deg), trq.torque_nmm
+                transmission.actuator_to_joint_angle(enc.actuator_deg),
+                trq.torque_nmm,
+                self.meas_count + 1,
             )
             self._enc = self._trq = None
             if not self.inj.measurement(meas, enc, trq, rec.cycle, rec.t_s):
                 return  # implausible: the controller keeps the last valid measurement
             self.meas = meas
+            self.meas_count += 1
             self.meas_rx_ns = self.clock.now_ns()
             # Received now, so after every command sent so far: it answers the latest
             # one if it echoes that command's counter, else none that is still open.

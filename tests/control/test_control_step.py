@@ -573,3 +573,20 @@ def test_step_reads_its_derived_parameters_from_the_state_not_a_module_cache():
         if isinstance(value, dict | list | set) and not name.startswith("__")
     ]
     assert module_state == [], module_state
+
+
+def test_a_held_sample_keeps_the_velocity_and_the_next_one_spans_the_interval():
+    """The host holds the last sample while DSP answers are missing (same ``sample``
+    number). A joint moving at a constant 20 deg/s must never be estimated faster than
+    that: differencing the held angle as new (0 deg/s) and then the next sample over one
+    period (40 deg/s) did."""
+    p = load_controller_params({})
+    ref = Reference(T0, (0.0, 10.0), (0.0, 0.0))
+    at = [Measurement((0.0, 10.0 + 0.02 * i), (0.0, 0.0), i) for i in range(4)]
+    state = initial_state(p, at[0])
+    state, _, _ = step(state, at[0], ref, DT, p)
+    state, new, _ = step(state, at[1], ref, DT, p)
+    state, held, _ = step(state, at[1], ref, DT, p)  # no answer: the host holds sample 1
+    assert held.velocity_deg_s == new.velocity_deg_s
+    _, after, _ = step(state, at[3], ref, DT, p)  # sample 3, two periods after sample 1
+    assert new.velocity_deg_s[1] < after.velocity_deg_s[1] <= 20.0
