@@ -12,13 +12,15 @@ capabilities real time needs), ``lo`` up with multicast on, and a route for
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import shutil
 import signal
 import subprocess
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Collection, Iterator
 from types import FrameType
 
 ENV_FLAG = "HIL_BENCH_ISOLATED"
@@ -52,6 +54,50 @@ def die_with_parent(parent_pid: int | None = None) -> None:  # pragma: no cover 
 def child_of_this_process() -> Callable[[], None]:
     """A ``preexec_fn`` for ``subprocess.Popen``: the child dies with this process."""
     return functools.partial(die_with_parent, os.getpid())
+
+
+@contextlib.contextmanager
+def children_shielded(
+    signals: Collection[int] = (signal.SIGINT,), *, tracker: bool = True
+) -> Iterator[None]:
+    """Start child processes inside: none of them, nor this process, is cut short by ``signals``.
+
+    A terminal's Ctrl-C goes to the whole group: an interpreter still starting would die
+    of it with a "Fatal Python error" before it could ignore it, so ``signals`` are
+    blocked (a mask survives fork and exec). ``tracker``: multiprocessing's resource
+    tracker is started here too (it ignores SIGINT and SIGTERM itself, not SIGHUP), and
+    the block renewed: its first start unblocks SIGINT and SIGTERM in the calling thread,
+    which let the sweep's fork server start unshielded.
+
+    In the main thread the Python handlers of ``signals`` are also deferred to the end:
+    other threads do not block them, and a handler raising ``KeyboardInterrupt`` half-way
+    through a start would leave a child nobody stops (or land in a callback that can only
+    print it). The first signal that came runs its handler when the block ends.
+    """
+    came: list[int] = []
+    deferred: dict[int, Callable[[int, FrameType | None], object]] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in signals:
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                deferred[sig] = handler
+                signal.signal(sig, lambda signum, frame: came.append(signum))
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+        try:
+            if tracker:
+                from multiprocessing import resource_tracker
+
+                resource_tracker.ensure_running()
+                signal.pthread_sigmask(signal.SIG_BLOCK, signals)  # what its start unblocked
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    finally:
+        for sig, handler in deferred.items():
+            signal.signal(sig, handler)
+        if came:
+            deferred[came[0]](came[0], None)
 
 
 def isolated_argv(argv: list[str]) -> list[str]:

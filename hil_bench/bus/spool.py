@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from contextlib import suppress
 from typing import Any
 
-from hil_bench.bus.isolation import die_with_parent
+from hil_bench.bus.isolation import children_shielded, die_with_parent
 
 _LEN = struct.Struct("<I")
 _F_SETPIPE_SZ = 1031  # Linux fcntl
@@ -144,9 +144,10 @@ class WriterProcess:
         ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
         data_r, self._data_w = ctx.Pipe(duplex=False)
         self._result, result_w = ctx.Pipe(duplex=False)
-        # Blocked, not ignored, here: a signal meanwhile stays pending for the runner.
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, GROUP_SIGNALS)
-        try:
+        # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
+        # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
+        # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
+        with children_shielded(GROUP_SIGNALS, tracker=not fork):
             self.proc = ctx.Process(
                 target=_child,
                 name=name,
@@ -154,8 +155,6 @@ class WriterProcess:
                 daemon=True,
             )
             self.proc.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         data_r.close()
         result_w.close()
         self.sender = PipeSender(self._data_w.fileno(), backlog_bytes=backlog_bytes)

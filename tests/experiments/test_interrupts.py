@@ -23,6 +23,7 @@ import pytest
 from bench_events import wait_for
 from click.testing import CliRunner
 
+from hil_bench.bus.isolation import children_shielded
 from hil_bench.cli import main
 from hil_bench.experiments import soak as soak_module
 from hil_bench.experiments.soak import soak
@@ -110,6 +111,101 @@ def test_ctrl_c_twice_in_a_sweep_spills_no_traceback(tmp_path, when):
         assert "(INTERRUPTED)" in summary, summary + rest + err
     for line in results.read_text().splitlines():
         json.loads(line)  # what finished is kept, whole
+
+
+# Run in a fresh interpreter: the first start of multiprocessing's resource tracker in a
+# process is the one that unblocks SIGINT in the thread that starts it.
+FORK_SERVER_MASK = """
+import sys
+from multiprocessing import forkserver
+from pathlib import Path
+from hil_bench.experiments.sweep import JobSpec, execute
+paper = Path(sys.argv[1])
+text = paper.read_text(encoding="utf-8")
+short = ("duration_s=0.05", "expect={}")
+execute([JobSpec(i, text, str(paper), short) for i in range(2)], workers=2)
+status = Path(f"/proc/{forkserver._forkserver._forkserver_pid}/status").read_text()
+print(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("SigBlk:")))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_sweeps_fork_server_starts_with_ctrl_c_blocked():
+    """The fork server is a fresh interpreter the sweep execs in the terminal's group; a
+    Ctrl-C while it starts, before it ignores SIGINT itself, would end it with a "Fatal
+    Python error" on the terminal. It never changes its mask, so the mask it has now is the
+    one it was started with: SIGINT must be in it (and so in every worker it forks).
+    """
+    proc = subprocess.run(
+        [sys.executable, "-c", FORK_SERVER_MASK, str(PAPER)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout, 16) & (1 << (signal.SIGINT - 1)), proc.stdout
+
+
+# The mask of the thread that starts the real-time recording's (spawned) writer process.
+WRITER_MASK = """
+import signal
+from multiprocessing import util
+from hil_bench.output import trace
+seen = []
+spawn = util.spawnv_passfds  # where a spawned interpreter is forked and exec'd
+def spy(*args):
+    seen.append(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+    return spawn(*args)
+util.spawnv_passfds = spy
+trace.ProcessTrace(None).close()
+print(*sorted(int(s) for s in seen[-1]))
+"""
+
+
+def test_the_recording_writer_starts_with_the_group_signals_blocked():
+    """The same for a real-time run's recording writer: its explicit start of the resource
+    tracker had unblocked SIGINT and SIGTERM just before the writer was spawned."""
+    proc = subprocess.run(
+        [sys.executable, "-c", WRITER_MASK], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    blocked = {int(s) for s in proc.stdout.split()}
+    assert blocked >= {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}, proc.stdout
+
+
+def test_a_ctrl_c_while_children_start_is_handled_once_they_have_started():
+    """The main thread blocks SIGINT while it starts children, but another thread does not:
+    the Ctrl-C is delivered there and its handler would run in the main thread half-way
+    through a start (a worker started but not yet known to the pool, so never stopped).
+    The other thread (started before the block, so SIGINT is not blocked in it) sends the
+    signal to itself: it is delivered before ``pthread_kill`` returns, and the main thread
+    takes its pending handler on when it takes the interpreter back."""
+    seen: list[str] = []
+    go, sent = threading.Event(), threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        seen.append("handled")
+        raise KeyboardInterrupt
+
+    def ctrl_c_in_another_thread() -> None:
+        go.wait()
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+        sent.set()
+
+    old = signal.signal(signal.SIGINT, handler)
+    thread = threading.Thread(target=ctrl_c_in_another_thread)
+    thread.start()
+    try:
+        with pytest.raises(KeyboardInterrupt), children_shielded(tracker=False):
+            go.set()
+            sent.wait()
+            thread.join()
+            seen.append("started")
+    finally:
+        go.set()
+        thread.join()
+        signal.signal(signal.SIGINT, old)
+    assert seen == ["started", "handled"]
 
 
 def test_an_interrupted_soak_does_not_pass(monkeypatch):
