@@ -39,14 +39,19 @@ DEFAULT_CHANNEL = "can0"
 _Item = tuple[can.Message, bool, float]
 
 
-def logged_channel(path: Path, channel: str) -> str | None:
+#: Logged for a channel BLF cannot number: no trailing digits, so BLF's writer uses its default.
+BLF_UNNUMBERED = "unnumbered"
+
+
+def logged_channel(path: Path, channel: str) -> str:
     """The channel as the log's format can store it. BLF numbers a channel from its name's
-    trailing digits (python-can's ``channel2int``) in an unsigned 16-bit field: a name whose
-    digits do not fit (a virtual bus's random hex) is logged as the writer's default
-    channel, or every frame would fail."""
+    trailing digits (python-can's ``channel2int``) plus one, in an unsigned 16-bit field: a
+    name whose digits do not fit (a virtual bus's random hex) is logged as a name without
+    digits, which BLF's writer stores as its default channel, or every frame would fail.
+    A name, not None: a frame keeps its own channel when the copy is given None."""
     number = can.util.channel2int(channel)
-    if path.suffix == ".blf" and number is not None and not 0 <= number <= 0xFFFF:
-        return None
+    if path.suffix == ".blf" and number is not None and not 0 <= number < 0xFFFF:
+        return BLF_UNNUMBERED
     return channel
 
 

@@ -90,14 +90,16 @@ def test_enable_comes_after_the_priming_command_and_its_answers(named_bus_run):
     assert frames[enable].timestamp > max(m.timestamp for m in answers) > frames[prime].timestamp
 
 
+@pytest.mark.parametrize("channel", ["hil-bench-d939a7848814", "vcan65535"])
 @pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
-def test_a_channel_name_ending_in_a_large_number_is_logged(tmp_path, suffix):
-    """Regression: BLF numbers a channel from its name's trailing digits (an unsigned
-    16-bit); a virtual bus's random name (``hil-bench-…7848814``) failed every frame."""
+def test_a_channel_name_ending_in_a_large_number_is_logged(tmp_path, suffix, channel):
+    """Regression: BLF numbers a channel from its name's trailing digits plus one (an
+    unsigned 16-bit); a virtual bus's random name (``hil-bench-…7848814``) failed every
+    frame. The frame carries the bus's channel, as the in-process bus sets it."""
     log = TrafficLog(tmp_path / f"traffic{suffix}", epoch_s=0.0)
-    log.set_bus(channel="hil-bench-d939a7848814", wire_bitrate=None)
+    log.set_bus(channel=channel, wire_bitrate=None)
     log.add(
-        can.Message(arbitration_id=0x100, data=bytes(6), is_extended_id=False),
+        can.Message(arbitration_id=0x100, data=bytes(6), is_extended_id=False, channel=channel),
         is_rx=False,
         t_s=0.001,
     )
