@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import gc
 import itertools
+import math
 import os
 import select
 import shutil
@@ -321,8 +322,11 @@ def test_realtime_run_has_a_concurrent_floor_over_the_loop():
     ).report
     ref = rep.timing.reference
     assert ref is not None and ref.kind == "concurrent" and ref.policy == "normal"
-    # paired: only the floor's ticks inside the loop, about as many as the loop's cycles
-    assert 0 < ref.cycles <= rep.timing.cycles + 5
+    # paired: only the floor's ticks inside the loop, about as many as the loop's cycles;
+    # the loop's span ends after its last cycle's lateness (≈5 ms with two CPU hogs)
+    late = rep.timing.lateness.lateness_us
+    assert late is not None
+    assert 0 < ref.cycles <= rep.timing.cycles + math.ceil(late.max / rep.timing.period_us) + 5
     assert ref.lateness.lateness_us is not None
 
 
