@@ -35,14 +35,21 @@ BACKLOG_BYTES = 8 << 20  # what may wait in the loop's process on top of the pip
 #: closes its writers. A writer starts with them blocked, then ignores them.
 GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 ORPHAN_GRACE_S = 10  # a writer whose runner died drains the pipe, then this at most
+LOSSLESS_WAIT_S = 60.0  # lock-step: how long a send waits for a stuck writer before dropping
 
 
 class PipeSender:
     """The loop's end of the pipe: ``send`` never blocks (see the module docstring)."""
 
-    def __init__(self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES) -> None:
+    def __init__(
+        self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES, lossless_wait_s: float | None = None
+    ) -> None:
+        """``lossless_wait_s``: where no deadline is at stake (lock-step), a full backlog
+        makes ``send`` wait for the writer, up to this long, instead of dropping."""
         self.fd = fd
         self.backlog_bytes = backlog_bytes
+        self.lossless_wait_s = lossless_wait_s
+        self.waits = 0  # sends that waited for the writer (lossless only)
         self.sent = 0  # items in the pipe or its backlog (lost ones move to ``dropped``)
         self.dropped = 0  # items refused: backlog full, or the reader gone
         self.broken = False
@@ -58,6 +65,9 @@ class PipeSender:
         would tear). ``bounded=False``: the end-of-stream sentinel, always taken."""
         size = _LEN.size + len(payload)
         full = bool(self._pending) and self._pending_bytes + size > self.backlog_bytes
+        if full and bounded and self.lossless_wait_s is not None and not self.broken:
+            self.waits += 1
+            full = not self._wait_for_room(size, self.lossless_wait_s)
         if self.broken or (full and bounded):
             self.dropped += 1
             return False
@@ -65,6 +75,17 @@ class PipeSender:
         self._pending_bytes += size
         self.sent += 1
         self.pump()
+        return not self.broken
+
+    def _wait_for_room(self, size: int, timeout_s: float) -> bool:
+        """Pump until ``size`` more bytes fit the backlog (False: not within the timeout)."""
+        waited = 0.0
+        while self._pending and self._pending_bytes + size > self.backlog_bytes:
+            if self.broken or waited >= timeout_s:
+                return False
+            select.select([], [self.fd], [], 0.05)
+            waited += 0.05
+            self.pump()
         return not self.broken
 
     def pump(self) -> None:
@@ -138,7 +159,10 @@ class WriterProcess:
         name: str,
         fork: bool = False,
         backlog_bytes: int = BACKLOG_BYTES,
+        lossless: bool = False,
     ) -> None:
+        """``lossless``: ``send`` waits for a writer that fell behind instead of dropping
+        (lock-step: no deadline is at stake, and a recording must not depend on the load)."""
         import multiprocessing
 
         ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
@@ -157,7 +181,11 @@ class WriterProcess:
             self.proc.start()
         data_r.close()
         result_w.close()
-        self.sender = PipeSender(self._data_w.fileno(), backlog_bytes=backlog_bytes)
+        self.sender = PipeSender(
+            self._data_w.fileno(),
+            backlog_bytes=backlog_bytes,
+            lossless_wait_s=LOSSLESS_WAIT_S if lossless else None,
+        )
 
     def send(self, item: Any) -> bool:
         """From the loop: pickle and queue; never blocks (False: dropped, counted)."""
@@ -179,22 +207,26 @@ class WriterProcess:
             answer: tuple[bool, Any] = (True, self._result.recv()) if ok else (False, None)
         except (EOFError, OSError):  # it died without an answer
             answer = (False, None)
-        if not answer[0]:
-            self.proc.terminate()
+        if not answer[0]:  # SIGTERM would not do: a writer ignores it while its runner lives
+            self.proc.kill()
         self.proc.join(5.0)
         self._result.close()
         return answer
 
-    def close_error(self, what: str, lost: str | None) -> RuntimeError | None:
+    def close_error(
+        self, what: str, lost: Callable[[], str | None], timeout_s: float = 60.0
+    ) -> RuntimeError | None:
         """``close``, then what went wrong as one error for the report, or None (also when
-        closed before): ``what`` names the writer, ``lost`` says what was dropped."""
-        answered, message = self.close()
+        closed before): ``what`` names the writer, ``lost()`` says what was dropped. It is
+        asked after the close: the last items can be lost there (a drain that timed out)."""
+        answered, message = self.close(timeout_s)
+        if not answered and message == "closed twice":
+            return None
         if not answered:
-            if message == "closed twice":
-                return None
             message = f"{what} did not finish"
-        if lost:
-            message = f"{message}; {lost}" if message else lost
+        lost_text = lost()
+        if lost_text:
+            message = f"{message}; {lost_text}" if message else lost_text
         return RuntimeError(message) if message else None
 
 

@@ -211,6 +211,7 @@ class TrafficLog:
         self.channel = channel
         self.count = 0
         self.dropped = 0  # frames the writer process could not take in time (not logged)
+        self._refused = 0  # the sends of those frames (each one batch)
         self.error: BaseException | None = None  # the first write failure, for the report
         self._batch: list[_Wire] = []
         self._proc: WriterProcess | None = None
@@ -248,6 +249,7 @@ class TrafficLog:
         batch, self._batch = self._batch, []
         if batch and not self._proc.send(("frames", batch)):
             self.dropped += len(batch)
+            self._refused += 1
 
     def _main(self) -> None:
         assert self._file is not None
@@ -266,9 +268,17 @@ class TrafficLog:
         if self._proc is None or self.error is not None:
             return
         self._send_batch()
-        lost = f"{self.dropped} of {self.count} frames not logged (the writer fell behind)"
-        error = self._proc.close_error(
-            "the traffic log's writer process", lost if self.dropped else None
-        )
+        refused = self._refused
+
+        def lost() -> str | None:
+            assert self._proc is not None
+            out = []
+            if self.dropped:
+                out.append(f"{self.dropped} of {self.count} frames not logged")
+            if self._proc.dropped > refused:  # batches lost at the close itself
+                out.append(f"{self._proc.dropped - refused} last items (frame batches) not logged")
+            return f"{', '.join(out)} (the writer fell behind)" if out else None
+
+        error = self._proc.close_error("the traffic log's writer process", lost)
         if error is not None:
             self.error = error

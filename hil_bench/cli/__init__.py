@@ -118,9 +118,9 @@ def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
     code = run_main()
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
-        # a spawned writer process (real time): its queues' semaphores are the resource
-        # tracker's until multiprocessing's finalizers unregister them. A forked writer's
-        # are unlinked at once, and ``ProcessTrace.close`` has joined it and its queues.
+        # a spawned writer process (real time) started the resource tracker: a normal
+        # exit lets multiprocessing's finalizers end it. A forked writer needs no tracker,
+        # and ``ProcessTrace.close`` has joined it.
         raise SystemExit(code)
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)

@@ -665,9 +665,12 @@ class ProcessTrace:
         flush_rows: int = 100,
         chunk_rows: int | None = 1000,
         fork: bool = False,
+        lossless: bool = False,
     ) -> None:
-        """``chunk_rows`` is smaller than ``RerunTrace``'s file default: rows still in the
-        writer are lost if the runner is killed, so a real-time run keeps that to ≈1 s.
+        """``lossless`` (lock-step): a writer that falls behind is waited for, not dropped
+        from (``WriterProcess``). ``chunk_rows`` is smaller than ``RerunTrace``'s file
+        default: rows still in the writer are lost if the runner is killed, so a real-time
+        run keeps that to ≈1 s.
         None: ``RerunTrace``'s default (a lock-step run's file the same as from a thread)."""
         from hil_bench.bus.spool import WriterProcess
 
@@ -677,7 +680,7 @@ class ProcessTrace:
         self._flushed = 0
         kwargs = {"root": root, "spawn": spawn, "connect": connect, "chunk_rows": chunk_rows}
         self._writer = WriterProcess(
-            _write_recording, (path, kwargs), name="rerun-writer", fork=fork
+            _write_recording, (path, kwargs), name="rerun-writer", fork=fork, lossless=lossless
         )
 
     @property
@@ -703,9 +706,11 @@ class ProcessTrace:
 
     def close(self) -> None:
         """Idempotent. Drops, a writer that did not answer, or its own error: ``error``."""
-        lost = f"{self.dropped} row batches or events not recorded (the writer fell behind)"
-        error = self._writer.close_error(
-            "the recording's writer process", lost if self.dropped else None
-        )
+
+        def lost() -> str | None:
+            n = self.dropped
+            return f"{n} row batches or events not recorded (the writer fell behind)" if n else None
+
+        error = self._writer.close_error("the recording's writer process", lost)
         if error is not None:
             self.error = error

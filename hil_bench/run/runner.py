@@ -427,6 +427,7 @@ class Runner:
                 self.trace = ProcessTrace(
                     path, root=opt.root, spawn=opt.spawn, connect=opt.connect,
                     chunk_rows=None if self.lockstep else 1000, fork=self.lockstep,
+                    lossless=self.lockstep,
                 )  # fmt: skip
             own = True
         self.rec.trace = self.trace
@@ -603,7 +604,10 @@ class Runner:
     def _close(self, peer: Peer | None, own_trace: bool) -> None:
         self.floor.close()
         if self.canlog is not None:
-            self.canlog.close()
+            try:
+                self.canlog.close()
+            except Exception as exc:  # the trace, the bus and the peer must still be closed
+                self.canlog.error = self.canlog.error or exc
         if self.trace is not None:
             try:
                 self.trace.finish(self.rec.buf, self.opt.root or None)

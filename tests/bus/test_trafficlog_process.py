@@ -130,3 +130,26 @@ def test_a_writer_process_that_died_is_reported_and_never_blocks_the_loop(tmp_pa
     assert isinstance(log.error, RuntimeError)
     assert "writer process did not finish" in str(log.error)
     assert f"{log.dropped} of 200 frames not logged" in str(log.error)
+
+
+def _stuck_after_the_last_item(items: Iterator[object]) -> None:
+    """A writer that takes every item but never answers (a stalled disk, a blocked viewer)."""
+    for _ in items:
+        pass
+    while True:  # its SIGTERM handler returns while the runner lives: only SIGKILL ends it
+        signal.pause()
+
+
+def test_a_writer_that_never_answers_is_killed_at_close_and_reported() -> None:
+    """Regression: close sent SIGTERM, which a writer ignores while its runner lives, so a
+    stuck writer outlived the close and hung the command's exit (multiprocessing joins its
+    children at exit without a timeout)."""
+    from hil_bench.bus.spool import WriterProcess
+
+    writer = WriterProcess(_stuck_after_the_last_item, (), name="stuck", fork=True)
+    assert writer.send(("frames", []))
+    error = writer.close_error("the stuck writer", lambda: None, timeout_s=0.5)
+    assert isinstance(error, RuntimeError)
+    assert "the stuck writer did not finish" in str(error)
+    assert not writer.proc.is_alive()
+    assert writer.proc.exitcode == -signal.SIGKILL

@@ -4,6 +4,7 @@ batches, counted and reported, and never holds up the loop."""
 from __future__ import annotations
 
 import os
+import pickle
 import signal
 import threading
 from pathlib import Path
@@ -77,3 +78,44 @@ def test_batches_a_stalled_recording_writer_cannot_take_are_dropped_and_reported
         if str(chunk.entity_path) == "/" + next(iter(SERIES)) and not chunk.is_static:
             per_entity += chunk.to_record_batch().num_rows
     assert per_entity == 100 * (n - dropped)
+
+
+def test_a_lockstep_recording_waits_for_a_stalled_writer_and_loses_nothing(
+    tmp_path: Path,
+) -> None:
+    """Lock-step has no deadline: a writer that falls behind (here: stopped) is waited for,
+    so the recording never depends on the machine's load. Regression: the forked lock-step
+    writer shared the real-time pipe's drops."""
+    trace = ProcessTrace(tmp_path / "trace.rrd", flush_rows=100, fork=True, lossless=True)
+    sender = trace._writer.sender
+    sender.backlog_bytes = 0  # only the pipe's own buffer
+    batch = _rows(100)
+    batch.rows = 100
+    per_batch = len(pickle.dumps(("rows", batch.data[:100], 0, None)))
+    batches = 2 * (1 << 20) // per_batch + 4  # twice what the pipe holds
+    pid = trace._writer.proc.pid
+    os.kill(pid, signal.SIGSTOP)  # the writer reads nothing until the loop has waited
+
+    def loop() -> None:  # stands in for the run's loop, which blocks when the pipe is full
+        for _ in range(batches):
+            trace._flushed = 0
+            trace.rows_ready(batch)
+
+    sending = threading.Thread(target=loop)
+    try:
+        sending.start()
+        while sender.waits == 0 and sending.is_alive():  # the event: the loop had to wait
+            sending.join(0.01)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    sending.join()
+    waited = sender.waits
+    trace.close()
+    assert waited > 0
+    assert trace.dropped == 0
+    assert trace.error is None, trace.error
+    per_entity = 0
+    for chunk in rr.chunk.RrdReader(str(tmp_path / "trace.rrd")).stream():
+        if str(chunk.entity_path) == "/" + next(iter(SERIES)) and not chunk.is_static:
+            per_entity += chunk.to_record_batch().num_rows
+    assert per_entity == 100 * batches
