@@ -384,6 +384,23 @@ class SensorParams(Declared):
         doc="First-order low-pass of the torque chain (strain-gauge amplifier + DSP filter, "
         "15-50 Hz, estimate), applied to link torque + noise at each sample. 0 = off.",
     )
+    torque_noise_slow_sigma_nmm: float = param(
+        0.0,
+        unit="N·mm",
+        ge=0.0,
+        le=100.0,
+        doc="Slow (Gauss-Markov) part of the raw torque-chain noise, on top of the white floor: "
+        "a bridge amplifier's 1/f and thermal/EMI wander (estimate). Shaped from the white "
+        "floor's own draws, so 0 when that is 0. 0 = off.",
+    )
+    torque_noise_corner_hz: float = param(
+        3.0,
+        unit="Hz",
+        gt=0.0,
+        le=100.0,
+        doc="Corner of the slow noise part (its first-order spectrum falls above it; 1/f noise "
+        "and drift sit at a few Hz and below, estimate).",
+    )
     torque_drift1_nmm_per_s: float = param(
         0.0,
         unit="N·mm/s",

@@ -38,6 +38,8 @@ class ChainState:
     """State of the torque-sensor chain: the low-pass output, None before the first sample."""
 
     filtered_nmm: Pair | None = None
+    #: The slow noise part in units of its σ (unit variance), None before the first sample.
+    slow_unit: Pair | None = None
 
 
 def lowpass_alpha(cutoff_hz: float, period_s: float) -> float:
@@ -51,10 +53,39 @@ def output_noise_sigma_nmm(params: SensorParams, period_s: float) -> float:
     """Standard deviation of the chain's noise as the host sees it (after the low-pass).
 
     White noise of variance σ² through ``y += alpha (x - y)`` has variance
-    ``σ² alpha / (2 - alpha)``.
+    ``σ² alpha / (2 - alpha)``. With the slow part on, the raw noise is
+    ``σ_w u + σ_s m`` (``m`` the unit Gauss-Markov process driven by the same ``u``);
+    its impulse response through the low-pass is ``A_a a^k + A_r r^k`` (``a = 1 - alpha``,
+    ``r`` the slow pole), whose squares sum in closed form.
     """
     alpha = lowpass_alpha(params.torque_cutoff_hz, period_s)
-    return params.torque_noise_sigma_nmm * math.sqrt(alpha / (2.0 - alpha))
+    white = params.torque_noise_sigma_nmm
+    slow = params.torque_noise_slow_sigma_nmm if white > 0.0 else 0.0
+    if slow <= 0.0:
+        return white * math.sqrt(alpha / (2.0 - alpha))
+    a = 1.0 - alpha
+    r = 1.0 - lowpass_alpha(params.torque_noise_corner_hz, period_s)
+    c = math.sqrt(1.0 - r * r)
+    if abs(a - r) < 1e-9:  # double pole: h_k = alpha (white + slow c (k + 1)) a^k
+        q = a * a
+        var = (
+            alpha
+            * alpha
+            * (
+                white * white / (1.0 - q)
+                + 2.0 * white * slow * c / (1.0 - q) ** 2
+                + slow * slow * c * c * (1.0 + q) / (1.0 - q) ** 3
+            )
+        )
+        return math.sqrt(var)
+    amp_a = alpha * (white + slow * c * a / (a - r))
+    amp_r = -alpha * slow * c * r / (a - r)
+    var = (
+        amp_a * amp_a / (1.0 - a * a)
+        + 2.0 * amp_a * amp_r / (1.0 - a * r)
+        + amp_r * amp_r / (1.0 - r * r)
+    )
+    return math.sqrt(var)
 
 
 def read(
@@ -72,14 +103,35 @@ def read(
     (the strain-gauge amplifier's and the DSP's filter: the noise the host sees is
     coloured, as on the hand), then the offset ``offset + drift · t`` is added and the
     value digitised. With the cutoff, the drifts and the crosstalk 0 this is exactly ``sample``.
+
+    The slow noise part (``torque_noise_slow_sigma_nmm`` > 0) is a unit first-order
+    Gauss-Markov process, ``m_k = r m_{k-1} + sqrt(1 - r²) u_k``,
+    with ``r = 1 - lowpass_alpha(torque_noise_corner_hz)`` and ``u = noise / σ_w`` the
+    white floor's own draws: no second random stream, so a seed's stream is unchanged.
     """
     xt = params.torque_crosstalk
+    slow_sigma = params.torque_noise_slow_sigma_nmm
+    white_sigma = params.torque_noise_sigma_nmm
+    slow_on = slow_sigma > 0.0 and white_sigma > 0.0
     if params.torque_cutoff_hz <= 0.0 and not (
-        params.torque_drift1_nmm_per_s or params.torque_drift2_nmm_per_s or xt
+        params.torque_drift1_nmm_per_s or params.torque_drift2_nmm_per_s or xt or slow_on
     ):
         return sample(state, noise_nmm, params), chain
     l1, l2 = state.link_torque_nmm
     n1, n2 = noise_nmm
+    slow = chain.slow_unit
+    if slow_on:
+        u1, u2 = n1 / white_sigma, n2 / white_sigma
+        if slow is None:
+            m1, m2 = u1, u2
+        else:
+            rho = 1.0 - lowpass_alpha(params.torque_noise_corner_hz, period_s)
+            c = math.sqrt(1.0 - rho * rho)
+            m1 = rho * slow[0] + c * u1
+            m2 = rho * slow[1] + c * u2
+        slow = (m1, m2)
+        n1 += slow_sigma * m1
+        n2 += slow_sigma * m2
     raw1 = l1 + xt * l2 + n1
     raw2 = l2 + n2
     prev = chain.filtered_nmm
@@ -92,7 +144,7 @@ def read(
     t = state.t_s
     drift = (params.torque_drift1_nmm_per_s * t, params.torque_drift2_nmm_per_s * t)
     out = _digitise(state, (y1, y2), drift, params)
-    return out, ChainState((y1, y2))
+    return out, ChainState((y1, y2), slow)
 
 
 def sample(state: PlantState, noise_nmm: Pair, params: SensorParams) -> SensorSample:

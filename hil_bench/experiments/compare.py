@@ -769,7 +769,7 @@ def robustness_cases(plant: PlantParams) -> list[tuple[str, tuple[str, ...]]]:
     stiction margin alone (static − Coulomb, Coulomb kept), the viscous
     coefficient, the load-dependent coefficient, and the pad's tangential
     friction coefficient. Then the plate stiffness over 200-2000 N·mm/deg and the
-    torque-sensor noise doubled.
+    torque-sensor noise doubled (its slow part too, when it is on).
     """
     cases: list[tuple[str, tuple[str, ...]]] = [("nominal", ())]
     for k in PLATE_STIFFNESSES_NMM_PER_DEG:
@@ -799,10 +799,12 @@ def robustness_cases(plant: PlantParams) -> list[tuple[str, tuple[str, ...]]]:
             (f"load-dependent friction {pct}", tuple(load)),
             (f"pad friction coefficient {pct}", (f"{_MU_KEY}={_g(mu)}",)),
         ]
-    sigma = plant.sensors.torque_noise_sigma_nmm * NOISE_FACTOR
-    cases.append(
-        (f"sensor noise ×{NOISE_FACTOR:g}", (f"plant.sensors.torque_noise_sigma_nmm={_g(sigma)}",))
-    )
+    sp = plant.sensors
+    noise = [f"plant.sensors.torque_noise_sigma_nmm={_g(sp.torque_noise_sigma_nmm * NOISE_FACTOR)}"]
+    if sp.torque_noise_slow_sigma_nmm > 0.0:  # the slow part scales with the floor
+        slow = sp.torque_noise_slow_sigma_nmm * NOISE_FACTOR
+        noise.append(f"plant.sensors.torque_noise_slow_sigma_nmm={_g(slow)}")
+    cases.append((f"sensor noise ×{NOISE_FACTOR:g}", tuple(noise)))
     return cases
 
 

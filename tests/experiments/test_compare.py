@@ -302,6 +302,25 @@ def test_robustness_cases_cover_the_grid_and_validate() -> None:
             assert sc.plant.sensors.torque_noise_sigma_nmm == 2 * p.sensors.torque_noise_sigma_nmm
 
 
+def test_robustness_noise_case_doubles_the_slow_part_only_when_it_is_on() -> None:
+    from firmware_emulator.params import PlantParams, SensorParams
+
+    def noise_case(p: PlantParams) -> tuple[str, ...]:
+        return next(ov for lab, ov in robustness_cases(p) if lab.startswith("sensor noise"))
+
+    off = PlantParams()
+    assert noise_case(off) == (
+        f"plant.sensors.torque_noise_sigma_nmm={2 * off.sensors.torque_noise_sigma_nmm:g}",
+    )
+    on = PlantParams(
+        sensors=SensorParams(torque_noise_sigma_nmm=8.0, torque_noise_slow_sigma_nmm=2.5)
+    )
+    assert noise_case(on) == (
+        "plant.sensors.torque_noise_sigma_nmm=16",
+        "plant.sensors.torque_noise_slow_sigma_nmm=5",
+    )
+
+
 def _rec(case: str, seed: int, label: str, scale: float) -> dict[str, Any]:
     metrics = {
         m.key: scale * (m.controller1 if label == "controller1" else m.controller2)
