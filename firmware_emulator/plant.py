@@ -85,13 +85,22 @@ Performance: this runs every 1 ms with 10 (compliant) or 20 (first plant) sub-st
 so the hot loop uses only local Python floats (no numpy, no attribute lookups);
 parameters are read once per call (the compliant model's environment constants once
 per parameter object, memoised by identity like the controller's).
+
+Kernels: ``step`` runs ``firmware_emulator/_plantc.c`` when it was compiled at install
+(``PLANT_KERNEL == "c"``), a transcription of ``_advance``/``_advance_compliant`` that gives
+the same floats bit for bit (tests/emulator/test_plant_kernel.py); this module's Python is
+the reference and the fallback (``"python"``). ``HIL_BENCH_PLANT_KERNEL=python`` forces the
+reference, ``=c`` insists on the compiled one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import operator
+import os
 from dataclasses import dataclass
+from typing import Protocol
 
 from firmware_emulator.params import ActuatorParams, PlantParams
 from hil_bench.core.transmission import JOINT_RANGE_DEG
@@ -249,6 +258,8 @@ def step(
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    if _KERNEL is not None:
+        return _KERNEL.step(state, command_nmm, enabled, dt_s, _kernel_params(params), PlantState)
     if params.transmission.enabled:
         return _advance_compliant(state, command_nmm, enabled, dt_s, params)
     return _advance(state, command_nmm, enabled, dt_s, params)
@@ -675,3 +686,71 @@ def _advance_compliant(
         actuator_deg=(r1, r2),
         actuator_vel_deg_s=(w1, w2),
     )
+
+
+# -- the compiled kernel (module doc, "Kernels") ------------------------------------------------
+
+#: Environment variable choosing the kernel: ``python`` (the reference), ``c``, or unset (auto).
+PLANT_KERNEL_ENV = "HIL_BENCH_PLANT_KERNEL"
+
+
+class PlantKernelError(ImportError):
+    """``HIL_BENCH_PLANT_KERNEL`` asks for what this install cannot give."""
+
+
+class _Kernel(Protocol):
+    """What ``firmware_emulator/_plantc.c`` provides (its stub is ``_plantc.pyi``)."""
+
+    PARAM_NAMES: tuple[str, ...]
+
+    def step(
+        self,
+        state: PlantState,
+        command_nmm: Pair,
+        enabled: bool,
+        dt_s: float,
+        kernel_params: tuple[float, ...],
+        state_type: type[PlantState],
+        /,
+    ) -> PlantState: ...
+
+
+def _load_kernel() -> _Kernel | None:
+    """The compiled step, or None for the Python reference (forced, or not built here)."""
+    want = os.environ.get(PLANT_KERNEL_ENV, "").strip().lower()
+    if want not in ("", "auto", "c", "python"):
+        raise PlantKernelError(f"{PLANT_KERNEL_ENV}={want!r}: expected c, python or auto")
+    if want == "python":
+        return None
+    try:
+        from firmware_emulator import _plantc
+    except ImportError as exc:
+        if want == "c":
+            raise PlantKernelError(
+                f"{PLANT_KERNEL_ENV}=c but the compiled plant is not built here ({exc})"
+            ) from None
+        return None
+    return _plantc
+
+
+_KERNEL = _load_kernel()
+#: Which step runs in this process: ``"c"`` (compiled) or ``"python"`` (the reference).
+PLANT_KERNEL = "python" if _KERNEL is None else "c"
+_KP_CACHE: dict[int, tuple[PlantParams, tuple[float, ...]]] = {}
+
+
+def _kernel_params(params: PlantParams) -> tuple[float, ...]:
+    """The compiled step's parameters as one tuple of floats, memoised by identity like
+    ``_env_of``: the joint ranges, ``max_substep_s`` (computed here, with Python's own
+    ``math.hypot``), then every field ``_plantc.PARAM_NAMES`` lists, by its key path."""
+    hit = _KP_CACHE.get(id(params))
+    if hit is None or hit[0] is not params:
+        assert _KERNEL is not None
+        (lo1, hi1), (lo2, hi2) = JOINT_RANGE_DEG
+        fields = (float(operator.attrgetter(name)(params)) for name in _KERNEL.PARAM_NAMES)
+        values = (lo1, hi1, lo2, hi2, max_substep_s(params), *fields)
+        if len(_KP_CACHE) > 64:
+            _KP_CACHE.clear()
+        hit = (params, tuple(float(v) for v in values))
+        _KP_CACHE[id(params)] = hit
+    return hit[1]
