@@ -98,10 +98,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import operator
-import os
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
+from firmware_emulator.kernel_choice import load_kernel
 from firmware_emulator.params import ActuatorParams, PlantParams
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
@@ -259,7 +259,19 @@ def step(
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
     if _KERNEL is not None:
-        return _KERNEL.step(state, command_nmm, enabled, dt_s, _kernel_params(params), PlantState)
+        kp = _kernel_params(params, _KERNEL.PARAM_NAMES)
+        return _KERNEL.step(state, command_nmm, enabled, dt_s, kp, PlantState)
+    return reference_step(state, command_nmm, enabled, dt_s, params)
+
+
+def reference_step(
+    state: PlantState,
+    command_nmm: Pair,
+    enabled: bool,
+    dt_s: float,
+    params: PlantParams,
+) -> PlantState:
+    """``step`` in Python (``dt_s > 0``): the reference the compiled kernel is tested against."""
     if params.transmission.enabled:
         return _advance_compliant(state, command_nmm, enabled, dt_s, params)
     return _advance(state, command_nmm, enabled, dt_s, params)
@@ -690,13 +702,6 @@ def _advance_compliant(
 
 # -- the compiled kernel (module doc, "Kernels") ------------------------------------------------
 
-#: Environment variable choosing the kernel: ``python`` (the reference), ``c``, or unset (auto).
-PLANT_KERNEL_ENV = "HIL_BENCH_PLANT_KERNEL"
-
-
-class PlantKernelError(ImportError):
-    """``HIL_BENCH_PLANT_KERNEL`` asks for what this install cannot give."""
-
 
 class _Kernel(Protocol):
     """What ``firmware_emulator/_plantc.c`` provides (its stub is ``_plantc.pyi``)."""
@@ -715,42 +720,24 @@ class _Kernel(Protocol):
     ) -> PlantState: ...
 
 
-def _load_kernel() -> _Kernel | None:
-    """The compiled step, or None for the Python reference (forced, or not built here)."""
-    want = os.environ.get(PLANT_KERNEL_ENV, "").strip().lower()
-    if want not in ("", "auto", "c", "python"):
-        raise PlantKernelError(f"{PLANT_KERNEL_ENV}={want!r}: expected c, python or auto")
-    if want == "python":
-        return None
-    try:
-        from firmware_emulator import _plantc
-    except ImportError as exc:
-        if want == "c":
-            raise PlantKernelError(
-                f"{PLANT_KERNEL_ENV}=c but the compiled plant is not built here ({exc})"
-            ) from None
-        return None
-    return _plantc
-
-
-_KERNEL = _load_kernel()
+_KERNEL = cast("_Kernel | None", load_kernel())
 #: Which step runs in this process: ``"c"`` (compiled) or ``"python"`` (the reference).
 PLANT_KERNEL = "python" if _KERNEL is None else "c"
-_KP_CACHE: dict[int, tuple[PlantParams, tuple[float, ...]]] = {}
+_KP_CACHE: dict[int, tuple[PlantParams, tuple[str, ...], tuple[float, ...]]] = {}
 
 
-def _kernel_params(params: PlantParams) -> tuple[float, ...]:
+def _kernel_params(params: PlantParams, names: tuple[str, ...]) -> tuple[float, ...]:
     """The compiled step's parameters as one tuple of floats, memoised by identity like
     ``_env_of``: the joint ranges, ``max_substep_s`` (computed here, with Python's own
-    ``math.hypot``), then every field ``_plantc.PARAM_NAMES`` lists, by its key path."""
+    ``math.hypot``), then the fields at the key paths ``names`` (the kernel's
+    ``PARAM_NAMES``), in that order."""
     hit = _KP_CACHE.get(id(params))
-    if hit is None or hit[0] is not params:
-        assert _KERNEL is not None
+    if hit is None or hit[0] is not params or hit[1] is not names:
         (lo1, hi1), (lo2, hi2) = JOINT_RANGE_DEG
-        fields = (float(operator.attrgetter(name)(params)) for name in _KERNEL.PARAM_NAMES)
+        fields = (operator.attrgetter(name)(params) for name in names)
         values = (lo1, hi1, lo2, hi2, max_substep_s(params), *fields)
         if len(_KP_CACHE) > 64:
             _KP_CACHE.clear()
-        hit = (params, tuple(float(v) for v in values))
+        hit = (params, names, tuple(float(v) for v in values))
         _KP_CACHE[id(params)] = hit
-    return hit[1]
+    return hit[2]

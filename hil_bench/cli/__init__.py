@@ -111,6 +111,13 @@ def run_main(args: list[str] | None = None) -> object:
         main.main(args=args, prog_name="hil-bench")
     except SystemExit as exc:
         return exc.code
+    except ImportError as exc:
+        from firmware_emulator.kernel_choice import PlantKernelError  # never imports the plant
+
+        if not isinstance(exc, PlantKernelError):
+            raise
+        print(f"hil-bench: {exc}", file=sys.stderr)  # bad set-up: one line, exit 2
+        return 2
     return 0
 
 

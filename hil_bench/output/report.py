@@ -83,6 +83,9 @@ class HostInfo:
     placement: str
     notes: list[str] = field(default_factory=list)
     realtime: RealtimeInfo = field(default_factory=RealtimeInfo)
+    #: Which plant step the emulator ran, ``"c"`` or ``"python"`` (firmware_emulator.plant);
+    #: None with no emulator (a real hand) and in reports from before the compiled plant.
+    plant_kernel: str | None = None
 
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> HostInfo:
@@ -93,6 +96,7 @@ class HostInfo:
             doc["placement"],
             list(doc["notes"]),
             RealtimeInfo(**rt) if rt is not None else RealtimeInfo(),
+            doc.get("plant_kernel"),
         )
 
 
@@ -220,6 +224,7 @@ class Report:
                 "placement": self.host.placement,
                 "notes": self.host.notes,
                 "realtime": self.host.realtime.to_json(),
+                "plant_kernel": self.host.plant_kernel,
             },
             "traffic_log": self.traffic_log,
             "replay": dataclasses.asdict(self.replay) if self.replay is not None else None,

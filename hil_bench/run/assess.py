@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_emulator.plant import PLANT_KERNEL
 from hil_bench.checks import CheckResult
 from hil_bench.checks.switch import switch_checks, switch_metrics
 from hil_bench.checks.timing import lateness_summary, stats_us, timing_checks
@@ -206,7 +207,13 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
         ),
         can_errors=dict(c.error_frames),
         host=HostInfo(
-            c.skipped_cycles, c.torque_limited_cycles, r.placement, list(r.notes), r.realtime
+            c.skipped_cycles,
+            c.torque_limited_cycles,
+            r.placement,
+            list(r.notes),
+            r.realtime,
+            # a child emulator inherits this install and HIL_BENCH_PLANT_KERNEL: the same kernel
+            PLANT_KERNEL if r.placement != "none" else None,
         ),
         traffic_log=r.traffic_log,
         replay=r.replay,
