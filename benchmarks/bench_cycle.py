@@ -2,10 +2,11 @@
 
     python benchmarks/bench_cycle.py [--cycles N]
 
-Emulator side: plant step (all sub-steps), sensor sample, command decode, sensor
-frame encode. Host side: controller step, command encode + send, sensor receive
-+ decode, trace buffering. Then the whole lock-step loop of the paper's
-scenario, emulator included, as simulated seconds per wall second.
+Emulator side: plant step (all sub-steps; the kernel that runs, and the Python reference
+beside it), sensor sample, command decode, sensor frame encode. Host side: controller
+step, command encode + send, sensor receive + decode, trace buffering. Then the whole
+lock-step loop of the paper's scenario, emulator included, as simulated seconds per wall
+second.
 Each part is timed per call with ``perf_counter_ns``; median and p99 in µs.
 """
 
@@ -15,6 +16,7 @@ import argparse
 import platform
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -67,13 +69,22 @@ def main() -> None:
     # -- emulator side ---------------------------------------------------------------
     state = plant.initial_state(p, (0.0, 25.0))
     holder = {"s": state}
+    # Both kernels, same run: plant.step (compiled when built) and the Python reference.
+    kernels = {plant.PLANT_KERNEL: plant.step}
+    kernels.setdefault("python", plant.reference_step)
+    plant_us: dict[str, np.ndarray] = {}
+    for kernel, step in kernels.items():
+        holder["s"] = state
 
-    def plant_step(i: int) -> None:
-        holder["s"] = plant.step(holder["s"], (-160.0, 160.0), True, 0.001, p)
+        def plant_step(i: int, step: Callable[..., plant.PlantState] = step) -> None:
+            holder["s"] = step(holder["s"], (-160.0, 160.0), True, 0.001, p)
 
-    us = timed(plant_step, n)
-    rows.append(row(f"emulator: plant step ({p.substeps} sub-steps, in contact)", us))
-    emu_parts.append(us)
+        plant_us[kernel] = us = timed(plant_step, n)
+        ran = " (runs)" if kernel == plant.PLANT_KERNEL else ""
+        rows.append(
+            row(f"emulator: plant step, {kernel} kernel{ran} ({p.substeps} sub-steps, contact)", us)
+        )
+    emu_parts.append(plant_us[plant.PLANT_KERNEL])
     noise = sensors.NoiseSource(1)
     chain = {"c": sensors.ChainState()}
     sigma = p.sensors.torque_noise_sigma_nmm
@@ -156,7 +167,10 @@ def main() -> None:
 
     emu_sum = np.sum(emu_parts, axis=0)
     host_sum = np.sum(host_parts, axis=0)
-    rows.append(row("**emulator per period (sum of its parts)**", emu_sum))
+    rows.append(row(f"**emulator per period (sum of its parts), {plant.PLANT_KERNEL}**", emu_sum))
+    if plant.PLANT_KERNEL != "python":
+        ref_sum = emu_sum - plant_us[plant.PLANT_KERNEL] + plant_us["python"]
+        rows.append(row("emulator per period with the python plant (reference)", ref_sum))
     rows.append(row("**host per cycle (sum of its parts)**", host_sum))
 
     # -- the whole loop ------------------------------------------------------------------
@@ -168,7 +182,7 @@ def main() -> None:
 
     print(
         f"machine: {platform.machine()}, {platform.python_implementation()} "
-        f"{platform.python_version()}, {n} calls per part"
+        f"{platform.python_version()}, {n} calls per part, plant kernel {plant.PLANT_KERNEL}"
     )
     print("| part | median µs | p99 µs |\n|---|---|---|")
     print("\n".join(rows))

@@ -4,7 +4,9 @@ The finger is driven the way a torque-controlled contact run drives it: it
 presses on the plate with a varying flexion torque while abduction is pushed
 back and forth, so actuators slide, stick, and the plate and tangential
 friction are live. Each call is timed separately with ``perf_counter_ns``;
-median and p99 are printed in µs per call.
+median and p99 are printed in µs per call. The step is timed with the kernel that runs
+(``plant.PLANT_KERNEL``, compiled when built) and with the Python reference, alternating
+call by call over the same trajectory, so both see the same machine.
 
     PYTHONPATH=. python benchmarks/bench_plant.py [--calls 20000]
 """
@@ -18,7 +20,7 @@ import statistics
 import time
 
 from firmware_emulator.params import load_plant_params
-from firmware_emulator.plant import PlantState, initial_state, step
+from firmware_emulator.plant import PLANT_KERNEL, PlantState, initial_state, reference_step, step
 from firmware_emulator.sensors import NoiseSource, sample
 from hil_bench.core.transmission import joint_to_actuator_torque
 
@@ -32,7 +34,7 @@ def _percentile(sorted_ns: list[int], q: float) -> float:
 def _report(name: str, samples_ns: list[int]) -> None:
     s = sorted(samples_ns)
     print(
-        f"{name:>7}: median {statistics.median(s) / 1000.0:6.1f} µs   "
+        f"{name:>11}: median {statistics.median(s) / 1000.0:6.1f} µs   "
         f"p99 {_percentile(s, 0.99):6.1f} µs   max {s[-1] / 1000.0:8.1f} µs   (n={len(s)})"
     )
 
@@ -51,6 +53,7 @@ def main() -> None:
         state = step(state, joint_to_actuator_torque((0.0, 300.0)), True, DT_S, params)
 
     step_ns: list[int] = []
+    ref_ns: list[int] = []
     sample_ns: list[int] = []
     contact = moving = 0
     clock = time.perf_counter_ns
@@ -64,8 +67,14 @@ def main() -> None:
             )
             cmd = joint_to_actuator_torque(joint_cmd)
             t0 = clock()
+            ref = reference_step(state, cmd, True, DT_S, params)
+            t1 = clock()
+            ref_ns.append(t1 - t0)
+            t0 = clock()
             state = step(state, cmd, True, DT_S, params)
             t1 = clock()
+            if ref != state:
+                raise SystemExit(f"call {k}: the {PLANT_KERNEL} step left the Python reference")
             n = noise.next_pair(sensors.torque_noise_sigma_nmm)
             sample(state, n, sensors)
             t2 = clock()
@@ -81,7 +90,9 @@ def main() -> None:
         f"in contact {100.0 * contact / args.calls:.0f} % of calls, "
         f"an actuator sliding {100.0 * moving / args.calls:.0f} %"
     )
-    _report("step", step_ns)
+    print(f"plant kernel: {PLANT_KERNEL} (HIL_BENCH_PLANT_KERNEL=python forces the reference)")
+    _report(f"step {PLANT_KERNEL}", step_ns)
+    _report("step python", ref_ns)
     _report("sample", sample_ns)  # includes the NoiseSource draw, as the DSP pays it
 
 

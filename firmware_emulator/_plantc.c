@@ -525,12 +525,21 @@ static PyObject *float_pair(double a, double b)
     return t;
 }
 
-/* PlantState(t_s, joint_deg, joint_vel_deg_s, motor_torque_nmm, link_torque_nmm, contact_nmm,
- *            tangential_nmm, in_contact, contact_anchor_deg, friction_nmm, actuator_stuck,
- *            actuator_deg, actuator_vel_deg_s): its fields in declaration order. */
+/* PlantState's fields in declaration order (plant.py checks them against STATE_FIELDS). */
+static const char *const STATE_FIELDS[] = {
+    "t_s", "joint_deg", "joint_vel_deg_s", "motor_torque_nmm", "link_torque_nmm",
+    "contact_nmm", "tangential_nmm", "in_contact", "contact_anchor_deg", "friction_nmm",
+    "actuator_stuck", "actuator_deg", "actuator_vel_deg_s",
+};
+#define N_FIELDS 13
+static PyObject *FIELD_NAMES[N_FIELDS];
+static PyObject *EMPTY;
+
+/* A PlantState filled the way its frozen dataclass __init__ fills it (object.__setattr__ on
+ * each slot), without running that Python code: it was most of this step's cost. */
 static PyObject *make_state(PyObject *state_type, const Out *o)
 {
-    PyObject *args[13];
+    PyObject *args[N_FIELDS];
     args[0] = PyFloat_FromDouble(o->t);
     args[1] = float_pair(o->q1, o->q2);
     args[2] = float_pair(o->v1, o->v2);
@@ -546,11 +555,19 @@ static PyObject *make_state(PyObject *state_type, const Out *o)
     args[12] = float_pair(o->pv1, o->pv2);
     PyObject *result = NULL;
     int ok = 1;
-    for (int i = 0; i < 13; i++)
+    for (int i = 0; i < N_FIELDS; i++)
         ok = ok && args[i] != NULL;
-    if (ok)
-        result = PyObject_Vectorcall(state_type, args, 13, NULL);
-    for (int i = 0; i < 13; i++)
+    if (ok && PyType_Check(state_type)) {
+        PyTypeObject *tp = (PyTypeObject *)state_type;
+        result = tp->tp_new(tp, EMPTY, NULL);
+        for (int i = 0; result != NULL && i < N_FIELDS; i++) {
+            if (PyObject_GenericSetAttr(result, FIELD_NAMES[i], args[i]) < 0)
+                Py_CLEAR(result);
+        }
+    } else if (ok) {
+        PyErr_SetString(PyExc_TypeError, "state_type must be a type");
+    }
+    for (int i = 0; i < N_FIELDS; i++)
         Py_XDECREF(args[i]);
     return result;
 }
@@ -632,6 +649,23 @@ static int plantc_exec(PyObject *m)
         Py_DECREF(names);
         return -1;
     }
+    PyObject *fields = PyTuple_New(N_FIELDS);
+    if (fields == NULL)
+        return -1;
+    for (int i = 0; i < N_FIELDS; i++) {
+        if (FIELD_NAMES[i] == NULL && (FIELD_NAMES[i] = PyUnicode_InternFromString(STATE_FIELDS[i])) == NULL) {
+            Py_DECREF(fields);
+            return -1;
+        }
+        Py_INCREF(FIELD_NAMES[i]);
+        PyTuple_SET_ITEM(fields, i, FIELD_NAMES[i]);
+    }
+    if (PyModule_AddObject(m, "STATE_FIELDS", fields) < 0) {
+        Py_DECREF(fields);
+        return -1;
+    }
+    if (EMPTY == NULL && (EMPTY = PyTuple_New(0)) == NULL)
+        return -1;
     struct { PyObject **slot; const char *name; } attrs[] = {
         {&S_T, "t_s"}, {&S_JOINT, "joint_deg"}, {&S_JVEL, "joint_vel_deg_s"},
         {&S_MOTOR, "motor_torque_nmm"}, {&S_FRICTION, "friction_nmm"},

@@ -4,6 +4,8 @@ from firmware_emulator.plant import Pair, PlantState
 
 #: Parameter key paths the kernel reads, in order, after the derived entries.
 PARAM_NAMES: tuple[str, ...]
+#: PlantState's fields in the order the kernel fills them.
+STATE_FIELDS: tuple[str, ...]
 
 def step(
     state: PlantState,

@@ -101,7 +101,7 @@ import operator
 from dataclasses import dataclass
 from typing import Protocol, cast
 
-from firmware_emulator.kernel_choice import load_kernel
+from firmware_emulator.kernel_choice import PlantKernelError, load_kernel
 from firmware_emulator.params import ActuatorParams, PlantParams
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
@@ -707,6 +707,7 @@ class _Kernel(Protocol):
     """What ``firmware_emulator/_plantc.c`` provides (its stub is ``_plantc.pyi``)."""
 
     PARAM_NAMES: tuple[str, ...]
+    STATE_FIELDS: tuple[str, ...]
 
     def step(
         self,
@@ -721,6 +722,12 @@ class _Kernel(Protocol):
 
 
 _KERNEL = cast("_Kernel | None", load_kernel())
+_FIELDS = tuple(f.name for f in dataclasses.fields(PlantState))
+if _KERNEL is not None and _KERNEL.STATE_FIELDS != _FIELDS:
+    # The kernel fills PlantState's slots by name: a changed PlantState needs its C updated.
+    raise PlantKernelError(
+        f"firmware_emulator/_plantc.c fills {_KERNEL.STATE_FIELDS}, PlantState has {_FIELDS}"
+    )
 #: Which step runs in this process: ``"c"`` (compiled) or ``"python"`` (the reference).
 PLANT_KERNEL = "python" if _KERNEL is None else "c"
 _KP_CACHE: dict[int, tuple[PlantParams, tuple[str, ...], tuple[float, ...]]] = {}
