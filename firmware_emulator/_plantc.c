@@ -303,6 +303,77 @@ static int substeps(const double *k, double dt_s, double *h, Py_ssize_t *n_out)
     return 0;
 }
 
+/* One actuator's projected Gauss-Seidel update in the rigid plant (plant._advance's sweep):
+ * stuck (returns 1, f = z / (h W_ii)) if z is within lim of zero, else sliding at the
+ * Stribeck level of r = w / vs (returns 0). */
+static inline int dry(double z, double lim, double inv_hw, double r, double fcl, double ds,
+                      double *f)
+{
+    if (-lim <= z && z <= lim) {
+        *f = z * inv_hw;
+        return 1;
+    }
+    double lev = (-CUT < r && r < CUT) ? fcl + ds * exp(-r * r) : fcl;
+    *f = z > 0.0 ? lev : -lev;
+    return 0;
+}
+
+/* One compliant-plant rotor's constants (plant._friction and h / J_r). */
+typedef struct {
+    double fs, fc, ds, cv, ivs, mul, hj, ihj;
+} Rotor;
+
+static void rotor_of(const double *k, int a, double h, Rotor *r)
+{
+    r->fs = k[a];
+    r->fc = k[a + (K_A1_FC - K_A1_FS)];
+    r->ds = r->fs - r->fc;
+    r->cv = k[a + (K_A1_CV - K_A1_FS)];
+    r->ivs = 1.0 / k[a + (K_A1_VS - K_A1_FS)];
+    r->mul = k[a + (K_A1_MUL - K_A1_FS)];
+    r->hj = h / k[a + (K_A1_JR - K_A1_FS)];
+    r->ihj = 1.0 / r->hj;
+}
+
+/* One rotor's explicit step with Karnopp friction (plant._advance_compliant's per-actuator
+ * block): the reaction ta of the spring, the motor torque m. */
+static inline void rotor(const Rotor *a, double ta, double m, double *w, double *f, int *stuck)
+{
+    double gl = a->mul * (ta > 0.0 ? ta : -ta);
+    double z = *w + a->hj * (m - a->cv * *w - ta);
+    double lim = a->hj * (a->fs + gl);
+    if (-lim <= z && z <= lim) {
+        *f = z * a->ihj;
+        *w = 0.0;
+        *stuck = 1;
+    } else {
+        double r = *w * a->ivs;
+        double lev = a->fc + gl + ((-CUT < r && r < CUT) ? a->ds * exp(-r * r) : 0.0);
+        *f = z > 0.0 ? lev : -lev;
+        *w = z - a->hj * *f;
+        *stuck = 0;
+    }
+}
+
+/* What both plants compute first in a call: the sub-steps, both current loops' inputs and
+ * lag factors over one, both actuators' friction constants. */
+typedef struct {
+    double h, u1, k_lag1, u2, k_lag2;
+    Py_ssize_t n;
+    Rotor a1, a2;
+} Call;
+
+static int call_of(const double *k, double dt_s, double c1, double c2, int enabled, Call *cl)
+{
+    if (substeps(k, dt_s, &cl->h, &cl->n))
+        return -1;
+    drive(k, K_A1_FS, c1, enabled, cl->h, &cl->u1, &cl->k_lag1);
+    drive(k, K_A2_FS, c2, enabled, cl->h, &cl->u2, &cl->k_lag2);
+    rotor_of(k, K_A1_FS, cl->h, &cl->a1);
+    rotor_of(k, K_A2_FS, cl->h, &cl->a2);
+    return 0;
+}
+
 /* plant._advance for dt_s > 0 (the rigid plant). */
 static int advance_rigid(const double *k, const State *st, double c1, double c2, int enabled,
                          double dt_s, Out *o)
@@ -311,17 +382,14 @@ static int advance_rigid(const double *k, const State *st, double c1, double c2,
     double m11 = jr1 + jr2 + k[K_JL1];
     double m12 = jr2 - jr1;
     double m22 = jr1 + jr2 + k[K_JL2];
-    double h;
-    Py_ssize_t n;
-    if (substeps(k, dt_s, &h, &n))
+    Call cl;
+    if (call_of(k, dt_s, c1, c2, enabled, &cl))
         return -1;
-    double u1, k_lag1, u2, k_lag2;
-    drive(k, K_A1_FS, c1, enabled, h, &u1, &k_lag1);
-    drive(k, K_A2_FS, c2, enabled, h, &u2, &k_lag2);
-    double fs1 = k[K_A1_FS], fc1 = k[K_A1_FC], ds1 = fs1 - fc1, cv1 = k[K_A1_CV];
-    double ivs1 = 1.0 / k[K_A1_VS], mul1 = k[K_A1_MUL];
-    double fs2 = k[K_A2_FS], fc2 = k[K_A2_FC], ds2 = fs2 - fc2, cv2 = k[K_A2_CV];
-    double ivs2 = 1.0 / k[K_A2_VS], mul2 = k[K_A2_MUL];
+    double h = cl.h, u1 = cl.u1, k_lag1 = cl.k_lag1, u2 = cl.u2, k_lag2 = cl.k_lag2;
+    Py_ssize_t n = cl.n;
+    Rotor a1 = cl.a1, a2 = cl.a2;
+    double fs1 = a1.fs, fc1 = a1.fc, ds1 = a1.ds, cv1 = a1.cv, ivs1 = a1.ivs, mul1 = a1.mul;
+    double fs2 = a2.fs, fc2 = a2.fc, ds2 = a2.ds, cv2 = a2.cv, ivs2 = a2.ivs, mul2 = a2.mul;
 
     double det = m11 * m22 - m12 * m12;
     double p11 = m22 / det;
@@ -379,26 +447,8 @@ static int advance_rigid(const double *k, const State *st, double c1, double c2,
                 fcl2 = fc2;
             }
             for (int sweep = 0; sweep < sweeps; sweep++) {
-                double z = ws1 - hw12 * f2, r, lev;
-                if (-lim1 <= z && z <= lim1) {
-                    f1 = z * inv_hw11;
-                    stuck1 = 1;
-                } else {
-                    r = w1 * ivs1;
-                    lev = (-CUT < r && r < CUT) ? fcl1 + ds1 * exp(-r * r) : fcl1;
-                    f1 = z > 0.0 ? lev : -lev;
-                    stuck1 = 0;
-                }
-                z = ws2 - hw12 * f1;
-                if (-lim2 <= z && z <= lim2) {
-                    f2 = z * inv_hw22;
-                    stuck2 = 1;
-                } else {
-                    r = w2 * ivs2;
-                    lev = (-CUT < r && r < CUT) ? fcl2 + ds2 * exp(-r * r) : fcl2;
-                    f2 = z > 0.0 ? lev : -lev;
-                    stuck2 = 0;
-                }
+                stuck1 = dry(ws1 - hw12 * f2, lim1, inv_hw11, w1 * ivs1, fcl1, ds1, &f1);
+                stuck2 = dry(ws2 - hw12 * f1, lim2, inv_hw22, w2 * ivs2, fcl2, ds2, &f2);
             }
             w1 = stuck1 ? 0.0 : ws1 - hw11 * f1 - hw12 * f2;
             w2 = stuck2 ? 0.0 : ws2 - hw12 * f1 - hw22 * f2;
@@ -429,21 +479,12 @@ static int advance_compliant(const double *k, const State *st, double c1, double
 {
     Env env;
     env_of(k, &env);
-    double h;
-    Py_ssize_t n;
-    if (substeps(k, dt_s, &h, &n))
+    Call cl;
+    if (call_of(k, dt_s, c1, c2, enabled, &cl))
         return -1;
-    double u1, k_lag1, u2, k_lag2;
-    drive(k, K_A1_FS, c1, enabled, h, &u1, &k_lag1);
-    drive(k, K_A2_FS, c2, enabled, h, &u2, &k_lag2);
-    double fs1 = k[K_A1_FS], fc1 = k[K_A1_FC], ds1 = fs1 - fc1, cv1 = k[K_A1_CV];
-    double ivs1 = 1.0 / k[K_A1_VS], mul1 = k[K_A1_MUL];
-    double fs2 = k[K_A2_FS], fc2 = k[K_A2_FC], ds2 = fs2 - fc2, cv2 = k[K_A2_CV];
-    double ivs2 = 1.0 / k[K_A2_VS], mul2 = k[K_A2_MUL];
-    double hj1 = h / k[K_A1_JR];
-    double hj2 = h / k[K_A2_JR];
-    double ihj1 = 1.0 / hj1;
-    double ihj2 = 1.0 / hj2;
+    double h = cl.h, u1 = cl.u1, k_lag1 = cl.k_lag1, u2 = cl.u2, k_lag2 = cl.k_lag2;
+    Py_ssize_t n = cl.n;
+    const Rotor a1 = cl.a1, a2 = cl.a2;
     double kk1 = k[K_KK1], kk2 = k[K_KK2], dd = k[K_DD];
     double hl1 = h / k[K_JL1];
     double hl2 = h / k[K_JL2];
@@ -463,35 +504,8 @@ static int advance_compliant(const double *k, const State *st, double c1, double
         s2 = kk2 * (0.5 * (r2 - r1) - q2) + dd * (0.5 * (w2 - w1) - v2);
         double ta1 = 0.5 * (s1 - s2);
         double ta2 = 0.5 * (s1 + s2);
-        double gl, z, lim, r, lev;
-        gl = mul1 * (ta1 > 0.0 ? ta1 : -ta1);
-        z = w1 + hj1 * (m1 - cv1 * w1 - ta1);
-        lim = hj1 * (fs1 + gl);
-        if (-lim <= z && z <= lim) {
-            f1 = z * ihj1;
-            w1 = 0.0;
-            stuck1 = 1;
-        } else {
-            r = w1 * ivs1;
-            lev = fc1 + gl + ((-CUT < r && r < CUT) ? ds1 * exp(-r * r) : 0.0);
-            f1 = z > 0.0 ? lev : -lev;
-            w1 = z - hj1 * f1;
-            stuck1 = 0;
-        }
-        gl = mul2 * (ta2 > 0.0 ? ta2 : -ta2);
-        z = w2 + hj2 * (m2 - cv2 * w2 - ta2);
-        lim = hj2 * (fs2 + gl);
-        if (-lim <= z && z <= lim) {
-            f2 = z * ihj2;
-            w2 = 0.0;
-            stuck2 = 1;
-        } else {
-            r = w2 * ivs2;
-            lev = fc2 + gl + ((-CUT < r && r < CUT) ? ds2 * exp(-r * r) : 0.0);
-            f2 = z > 0.0 ? lev : -lev;
-            w2 = z - hj2 * f2;
-            stuck2 = 0;
-        }
+        rotor(&a1, ta1, m1, &w1, &f1, &stuck1);
+        rotor(&a2, ta2, m2, &w2, &f2, &stuck2);
         r1 += h * w1;
         r2 += h * w2;
         double dk = dd + e.d1;

@@ -6,6 +6,7 @@ Apart from ``plant`` so that a front end can catch ``PlantKernelError`` (raised 
 
 from __future__ import annotations
 
+import importlib
 import os
 from types import ModuleType
 
@@ -27,11 +28,12 @@ def load_kernel() -> ModuleType | None:
     if want == "python":
         return None
     try:
-        from firmware_emulator import _plantc
+        # Typed where it is used (``plant._Kernel``): a C module has no annotations.
+        compiled = importlib.import_module("firmware_emulator._plantc")
     except ImportError as exc:
         if want == "c":
             raise PlantKernelError(
                 f"{PLANT_KERNEL_ENV}=c but the compiled plant is not built here ({exc})"
             ) from None
         return None
-    return _plantc
+    return compiled

@@ -704,7 +704,7 @@ def _advance_compliant(
 
 
 class _Kernel(Protocol):
-    """What ``firmware_emulator/_plantc.c`` provides (its stub is ``_plantc.pyi``)."""
+    """What ``firmware_emulator/_plantc.c`` provides."""
 
     PARAM_NAMES: tuple[str, ...]
     STATE_FIELDS: tuple[str, ...]

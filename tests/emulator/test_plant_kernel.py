@@ -249,16 +249,15 @@ print(json.dumps({"kernel": plant.PLANT_KERNEL, "report_kernel": res.report.host
 """
 
 
-def _digest(kernel: str) -> dict[str, Any]:
+def _python(kernel: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """This interpreter run with ``HIL_BENCH_PLANT_KERNEL=kernel`` (read at import)."""
     env = {**os.environ, PLANT_KERNEL_ENV: kernel}
-    done = subprocess.run(
-        [sys.executable, "-c", _SCENARIO_DIGEST, str(ROOT / "scenarios/glass_plate_contact.yaml")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
-    )
+    cmd = [sys.executable, *args]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=False)
+
+
+def _digest(kernel: str) -> dict[str, Any]:
+    done = _python(kernel, "-c", _SCENARIO_DIGEST, str(ROOT / "scenarios/glass_plate_contact.yaml"))
     assert done.returncode == 0, done.stderr
     out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
     return out
@@ -280,15 +279,7 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_kernel() -> N
 @pytest.mark.crossprocess
 @pytest.mark.parametrize("value", ["fortran", "C++"])
 def test_a_bad_kernel_name_is_one_clear_line(value: str) -> None:
-    env = {**os.environ, PLANT_KERNEL_ENV: value}
-    done = subprocess.run(
-        [sys.executable, "-m", "hil_bench", "list"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    done = _python(value, "-m", "hil_bench", "list")
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr
     (line,) = done.stderr.strip().splitlines()

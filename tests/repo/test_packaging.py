@@ -1,12 +1,15 @@
-"""A wheel installed without a checkout carries the DBC and the scenarios, and ``list`` says so."""
+"""A wheel installed without a checkout carries the DBC, the scenarios and the compiled plant."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import subprocess
 import sys
 import sysconfig
+import tarfile
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -24,20 +27,26 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str] | None = None) -> str:
     return done.stdout
 
 
+def _clean_copy(tmp_path: Path) -> Path:
+    """The checkout without its build products (build/, egg-info, the compiled plant)."""
+    src = tmp_path / "src"
+    shutil.copytree(
+        ROOT,
+        src,
+        ignore=shutil.ignore_patterns(
+            ".venv", ".git", "build", "*.egg-info", "__pycache__", "runs", "*.so"
+        ),
+    )
+    return src
+
+
 @pytest.mark.slow
 @pytest.mark.crossprocess
 def test_wheel_in_a_fresh_venv_lists_every_shipped_scenario(tmp_path):
     """Offline: build the wheel, install it alone into a new venv that borrows this venv's
     dependencies (a .pth line, so the checkout's editable install stays invisible), run
     ``hil-bench list`` and ``hil-bench dbc`` far from any checkout."""
-    src = tmp_path / "src"  # a clean copy: no build/ or egg-info of the checkout leaks in
-    shutil.copytree(
-        ROOT,
-        src,
-        ignore=shutil.ignore_patterns(
-            ".venv", ".git", "build", "*.egg-info", "__pycache__", "runs"
-        ),
-    )
+    src = _clean_copy(tmp_path)
     wheels = tmp_path / "wheels"
     _run(
         [
@@ -103,3 +112,41 @@ def test_list_exits_2_when_a_scenario_is_invalid(tmp_path):
     ok.mkdir()
     shutil.copy(ROOT / "scenarios" / "glass_plate_contact.yaml", ok)
     assert CliRunner().invoke(main, ["list", str(ok)]).exit_code == 0
+
+
+@pytest.mark.slow
+@pytest.mark.crossprocess
+@pytest.mark.skipif(
+    importlib.util.find_spec("firmware_emulator._plantc") is None,
+    reason="this install has no compiled plant (no compiler here)",
+)
+def test_a_wheel_built_from_the_sdist_alone_runs_the_compiled_plant(tmp_path):
+    """Offline: the sdist of a clean copy carries ``_plantc.c``; a wheel built from the
+    unpacked sdist alone carries the compiled kernel, and its plant, imported far from the
+    checkout, runs it (issue 13: the install stays two commands)."""
+    dist = tmp_path / "dist"
+    build_sdist = f"from setuptools import build_meta; build_meta.build_sdist({str(dist)!r})"
+    _run([sys.executable, "-c", build_sdist], cwd=_clean_copy(tmp_path))
+    (sdist,) = dist.glob("hil_bench-*.tar.gz")
+    with tarfile.open(sdist) as tar:
+        names = tar.getnames()
+        assert any(n.endswith("firmware_emulator/_plantc.c") for n in names), names
+        tar.extractall(tmp_path / "unpacked", filter="data")
+    (unpacked,) = (tmp_path / "unpacked").iterdir()
+    wheels = tmp_path / "wheels"
+    pip_wheel = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation"]
+    _run([*pip_wheel, "-q", "-w", str(wheels), str(unpacked)], cwd=tmp_path)
+    (wheel,) = wheels.glob("hil_bench-*.whl")
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        assert any(n.startswith("firmware_emulator/_plantc.") and n.endswith(".so") for n in names)
+        zf.extractall(site)
+    away = tmp_path / "elsewhere"
+    away.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "HIL_BENCH_PLANT_KERNEL"}
+    env["PYTHONPATH"] = str(site)
+    code = "from firmware_emulator import plant; print(plant.__file__, plant.PLANT_KERNEL)"
+    where, kernel = _run([sys.executable, "-c", code], away, env).split()
+    assert where.startswith(str(site)), where  # the wheel's copy, not the checkout's
+    assert kernel == "c"
