@@ -66,14 +66,14 @@ def main() -> None:
                 300.0 + 100.0 * math.sin(2.0 * math.pi * 3.0 * t),
             )
             cmd = joint_to_actuator_torque(joint_cmd)
-            t0 = clock()
-            ref = reference_step(state, cmd, True, DT_S, params)
-            t1 = clock()
-            ref_ns.append(t1 - t0)
+            if PLANT_KERNEL != "python":
+                t0 = clock()
+                ref = reference_step(state, cmd, True, DT_S, params)
+                ref_ns.append(clock() - t0)
             t0 = clock()
             state = step(state, cmd, True, DT_S, params)
             t1 = clock()
-            if ref != state:
+            if PLANT_KERNEL != "python" and ref != state:
                 raise SystemExit(f"call {k}: the {PLANT_KERNEL} step left the Python reference")
             n = noise.next_pair(sensors.torque_noise_sigma_nmm)
             sample(state, n, sensors)
@@ -92,7 +92,8 @@ def main() -> None:
     )
     print(f"plant kernel: {PLANT_KERNEL} (HIL_BENCH_PLANT_KERNEL=python forces the reference)")
     _report(f"step {PLANT_KERNEL}", step_ns)
-    _report("step python", ref_ns)
+    if ref_ns:
+        _report("step python", ref_ns)
     _report("sample", sample_ns)  # includes the NoiseSource draw, as the DSP pays it
 
 
