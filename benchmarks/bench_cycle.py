@@ -23,9 +23,13 @@ import can
 import numpy as np
 
 from firmware_emulator import plant, sensors
+from firmware_emulator.dsp import Dsp
 from firmware_emulator.params import PlantParams
 from hil_bench.bus.codec import (
     ActuatorCommand,
+    DspControl,
+    DspRequest,
+    DspState,
     Encoders,
     JointTorques,
     Receiver,
@@ -112,6 +116,24 @@ def main() -> None:
     us = timed(encode_answers, n)
     rows.append(row("emulator: encoder + torque frame encode", us))
     emu_parts.append(us)
+
+    # The same work as one call: the DSP handling a command in lock-step (check + decode,
+    # one plant period, sensors, both answers encoded). Not in the sum: a check on it, timed
+    # whole, so a VM pause lands in one sample instead of in any of the parts'.
+    dsp = Dsp(p, seed=1, initial_joint_deg=(0.0, 25.0))
+    now = {"ns": 30_000_000}
+    dsp.on_time(now["ns"])
+    dsp.on_frame(host_tx.encode(DspControl(DspRequest.ENABLE)), now["ns"])
+    pressing = [host_tx.encode(ActuatorCommand((-160.0, 160.0))) for _ in range(n)]
+
+    def dsp_period(i: int) -> None:
+        now["ns"] += 1_000_000
+        dsp.on_frame(pressing[i], now["ns"])
+
+    us = timed(dsp_period, n)
+    if dsp.state is not DspState.ENABLED or not dsp.plant_state.in_contact:
+        raise SystemExit(f"the DSP period benchmark left contact or ENABLED: {dsp.state}")
+    rows.append(row("emulator: one whole DSP period (Dsp.on_frame of a command), timed whole", us))
 
     # -- host side ---------------------------------------------------------------------
     params = sc.controller
