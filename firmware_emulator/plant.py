@@ -85,14 +85,23 @@ Performance: this runs every 1 ms with 10 (compliant) or 20 (first plant) sub-st
 so the hot loop uses only local Python floats (no numpy, no attribute lookups);
 parameters are read once per call (the compliant model's environment constants once
 per parameter object, memoised by identity like the controller's).
+
+Kernels: ``step`` runs ``firmware_emulator/_plantc.c`` when it was compiled at install
+(``PLANT_KERNEL == "c"``), a transcription of ``_advance``/``_advance_compliant`` that gives
+the same floats bit for bit (tests/emulator/test_plant_kernel.py); this module's Python is
+the reference and the fallback (``"python"``). ``HIL_BENCH_PLANT_KERNEL=python`` forces the
+reference, ``=c`` insists on the compiled one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass
+from typing import Protocol, cast
 
+from firmware_emulator.kernel_choice import PlantKernelError, load_kernel
 from firmware_emulator.params import ActuatorParams, PlantParams
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
@@ -249,6 +258,20 @@ def step(
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    if _KERNEL is not None:
+        kp = _kernel_params(params, _KERNEL.PARAM_NAMES)
+        return _KERNEL.step(state, command_nmm, enabled, dt_s, kp, PlantState)
+    return reference_step(state, command_nmm, enabled, dt_s, params)
+
+
+def reference_step(
+    state: PlantState,
+    command_nmm: Pair,
+    enabled: bool,
+    dt_s: float,
+    params: PlantParams,
+) -> PlantState:
+    """``step`` in Python (``dt_s > 0``): the reference the compiled kernel is tested against."""
     if params.transmission.enabled:
         return _advance_compliant(state, command_nmm, enabled, dt_s, params)
     return _advance(state, command_nmm, enabled, dt_s, params)
@@ -675,3 +698,53 @@ def _advance_compliant(
         actuator_deg=(r1, r2),
         actuator_vel_deg_s=(w1, w2),
     )
+
+
+# -- the compiled kernel (module doc, "Kernels") ------------------------------------------------
+
+
+class _Kernel(Protocol):
+    """What ``firmware_emulator/_plantc.c`` provides."""
+
+    PARAM_NAMES: tuple[str, ...]
+    STATE_FIELDS: tuple[str, ...]
+
+    def step(
+        self,
+        state: PlantState,
+        command_nmm: Pair,
+        enabled: bool,
+        dt_s: float,
+        kernel_params: tuple[float, ...],
+        state_type: type[PlantState],
+        /,
+    ) -> PlantState: ...
+
+
+_KERNEL = cast("_Kernel | None", load_kernel())
+_FIELDS = tuple(f.name for f in dataclasses.fields(PlantState))
+if _KERNEL is not None and _KERNEL.STATE_FIELDS != _FIELDS:
+    # The kernel fills PlantState's slots by name: a changed PlantState needs its C updated.
+    raise PlantKernelError(
+        f"firmware_emulator/_plantc.c fills {_KERNEL.STATE_FIELDS}, PlantState has {_FIELDS}"
+    )
+#: Which step runs in this process: ``"c"`` (compiled) or ``"python"`` (the reference).
+PLANT_KERNEL = "python" if _KERNEL is None else "c"
+_KP_CACHE: dict[int, tuple[PlantParams, tuple[str, ...], tuple[float, ...]]] = {}
+
+
+def _kernel_params(params: PlantParams, names: tuple[str, ...]) -> tuple[float, ...]:
+    """The compiled step's parameters as one tuple of floats, memoised by identity like
+    ``_env_of``: the joint ranges, ``max_substep_s`` (computed here, with Python's own
+    ``math.hypot``), then the fields at the key paths ``names`` (the kernel's
+    ``PARAM_NAMES``), in that order."""
+    hit = _KP_CACHE.get(id(params))
+    if hit is None or hit[0] is not params or hit[1] is not names:
+        (lo1, hi1), (lo2, hi2) = JOINT_RANGE_DEG
+        fields = (operator.attrgetter(name)(params) for name in names)
+        values = (lo1, hi1, lo2, hi2, max_substep_s(params), *fields)
+        if len(_KP_CACHE) > 64:
+            _KP_CACHE.clear()
+        hit = (params, names, tuple(float(v) for v in values))
+        _KP_CACHE[id(params)] = hit
+    return hit[2]
