@@ -278,8 +278,14 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_kernel() -> N
 
 @pytest.mark.crossprocess
 @pytest.mark.parametrize("value", ["fortran", "C++"])
-def test_a_bad_kernel_name_is_one_clear_line(value: str) -> None:
-    done = _python(value, "-m", "hil_bench", "list")
+@pytest.mark.parametrize(
+    "front_end",
+    [("-m", "hil_bench", "list"), ("-m", "hil_bench.run.emulator_entry", "--help")],
+    ids=["hil-bench", "firmware-emulator"],
+)
+def test_a_bad_kernel_name_is_one_clear_line(value: str, front_end: tuple[str, ...]) -> None:
+    """Both console scripts (``firmware-emulator`` is ``emulator_entry:entry``)."""
+    done = _python(value, *front_end)
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr
     (line,) = done.stderr.strip().splitlines()
