@@ -100,6 +100,12 @@ def children_shielded(
             deferred[came[0]](came[0], None)
 
 
+def shield_lifted(signals: Collection[int] = (signal.SIGINT,)) -> None:
+    """The child's half of ``children_shielded``: its own handlers of ``signals`` are in,
+    so they may come now (one that came while it started is handled at once)."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
+
+
 def isolated_argv(argv: list[str]) -> list[str]:
     """``argv`` wrapped to run inside a fresh private network namespace."""
     for tool in ("unshare", "ip"):

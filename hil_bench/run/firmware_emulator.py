@@ -39,6 +39,7 @@ from firmware_emulator.params import (
     load_plant_params_file,
 )
 from hil_bench.bus.canerror import explain
+from hil_bench.bus.isolation import shield_lifted
 from hil_bench.bus.open import BusError, BusSpec, open_bus, parse_bus_arg
 from hil_bench.core.clock import MonotonicClock
 
@@ -187,6 +188,7 @@ def main(
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    shield_lifted()  # started with SIGINT blocked: one that came meanwhile stops us now
     wall = MonotonicClock(spin_ns=0)
     clock = CommandClock(wall, period_us * 1000) if mode == "lockstep" else wall
     dsp = Dsp(

@@ -34,6 +34,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import IO, Any
 
+from hil_bench.bus.isolation import child_of_this_process, children_shielded, shield_lifted
 from hil_bench.core.clock import MonotonicClock
 from hil_bench.output.sections import FloorReference
 from hil_bench.run.realtime import _POLICIES, LinuxOs, OsApi
@@ -98,6 +99,7 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's; it stops us
+    shield_lifted()  # started with SIGINT blocked (``children_shielded``)
     deadlines, late = array("q"), array("q")
     clock = MonotonicClock(spin_ns=a.spin_ns)
     out = sys.stdout.buffer
@@ -154,16 +156,16 @@ class ReferenceFloor:
     ) -> ReferenceFloor:
         """Start the child and wait for its ``ready``; setting ``stop`` (a signal during
         the start-up) ends the wait: the child is closed and ``FloorStopped`` raised."""
-        from hil_bench.bus.isolation import child_of_this_process
-
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed in close()
-        self.proc = subprocess.Popen(
-            self.cmd,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-            preexec_fn=child_of_this_process(),
-        )
+        # a Ctrl-C while the interpreter starts would end it with a traceback on stderr
+        with children_shielded(tracker=False):
+            self.proc = subprocess.Popen(
+                self.cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=self._stderr,
+                preexec_fn=child_of_this_process(),
+            )
         assert self.proc.stdout is not None
         deadline = time.monotonic() + timeout_s
         ready: list[Any] = []

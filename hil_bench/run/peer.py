@@ -25,7 +25,7 @@ import yaml
 
 from firmware_emulator.dsp import Dsp
 from firmware_emulator.node import EmulatorNode, EmulatorThread
-from hil_bench.bus.isolation import die_with_parent
+from hil_bench.bus.isolation import children_shielded, die_with_parent
 from hil_bench.bus.open import BusSpec, open_bus
 from hil_bench.bus.proof import admit
 from hil_bench.core.clock import Clock
@@ -167,13 +167,15 @@ class ProcessEmulator:
             cmd.append("--bus-from-config")
         self.log_path = work_dir / "emulator.log"
         self._log = self.log_path.open("w")
-        self.proc = subprocess.Popen(
-            cmd,
-            stdin=subprocess.DEVNULL,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            preexec_fn=_child_setup(cpu, sched),
-        )
+        # a Ctrl-C while the interpreter starts would put a traceback into emulator.log
+        with children_shielded(tracker=False):
+            self.proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=self._log,
+                stderr=subprocess.STDOUT,
+                preexec_fn=_child_setup(cpu, sched),
+            )
         # the pid is an event the bench reports (tests signal the child by it)
         self._log.write(f"hil-bench: firmware-emulator pid {self.proc.pid}\n")
         self._log.flush()

@@ -259,3 +259,65 @@ def test_soak_stops_on_sigterm_and_sighup_with_their_exit_codes(monkeypatch, tmp
     assert "INTERRUPTED" in res.output and "PASS " not in res.output.splitlines()[-1]
     doc = json.loads(out.read_text())
     assert doc["interrupted"] and not doc["passed"] and doc["runs"] < 50
+
+
+class _Exec(Exception):
+    """Raised by the spy instead of starting the child."""
+
+
+def _mask_at_exec(monkeypatch: pytest.MonkeyPatch, module: object) -> list[set[int]]:
+    """Record the calling thread's signal mask (a child inherits it) at each ``Popen``."""
+    seen: list[set[int]] = []
+
+    def spy(*args: object, **kwargs: object) -> None:
+        seen.append({int(s) for s in signal.pthread_sigmask(signal.SIG_BLOCK, [])})
+        raise _Exec
+
+    monkeypatch.setattr(module, "Popen", spy)
+    return seen
+
+
+def test_the_reference_floor_starts_with_ctrl_c_blocked(monkeypatch):
+    """The floor is a fresh interpreter in the terminal's group: a Ctrl-C while it starts,
+    before it ignores SIGINT, put a KeyboardInterrupt traceback on its stderr."""
+    from hil_bench.run import floor
+
+    seen = _mask_at_exec(monkeypatch, floor.subprocess)
+    with pytest.raises(_Exec):
+        floor.ReferenceFloor(period_us=1000).start()
+    assert seen and signal.SIGINT in seen[0]
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # lifted after
+
+
+def test_the_emulator_process_starts_with_ctrl_c_blocked(monkeypatch, tmp_path):
+    """The same for ``--emulator process``: the traceback went into emulator.log."""
+    from hil_bench.run import peer
+
+    seen = _mask_at_exec(monkeypatch, peer.subprocess)
+    sc = load_scenario(ROOT / "scenarios" / "realtime_contact.yaml")
+    with pytest.raises(_Exec):
+        peer.ProcessEmulator(sc, peer.private_virtual_bus(), tmp_path)
+    assert seen and signal.SIGINT in seen[0]
+
+
+def test_an_emulator_started_during_a_ctrl_c_stops_cleanly(tmp_path):
+    """The child's half: a Ctrl-C that came while it started (pending, blocked since the
+    exec) is taken by its own handler once that is in: a clean stop, no traceback."""
+    sent = tmp_path / "sent"
+
+    def ctrl_c_pending() -> None:  # pragma: no cover - runs in the child before exec
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        os.kill(os.getpid(), signal.SIGINT)
+        sent.write_text("1")
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil_bench.run.firmware_emulator", "--interface", "virtual"],
+        preexec_fn=ctrl_c_pending,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert sent.exists()
+    assert proc.returncode == 0, proc.stderr
+    assert "signal SIGINT: stopping" in proc.stderr
+    assert "Traceback" not in proc.stderr
