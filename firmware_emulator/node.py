@@ -10,6 +10,15 @@ Two ways to drive it, both speaking only CAN frames to the host:
   handle, repeat. It runs in a thread (``EmulatorThread``) or as the
   ``firmware-emulator`` process.
 
+In real time the DSP's own timers (the 10 ms heartbeat) run when a command
+comes, not at their own instant, while commands come every period: in one
+process the DSP thread shares the interpreter lock with the host loop, and a
+heartbeat whose phase fell in the host's pre-deadline window held that lock when
+the loop woke (its 200 µs spin then ran short, and the cycle was late). The
+heartbeat then goes out up to one period late, as a real DSP's task scheduled
+after its command interrupt would; the watchdog is never deferred
+(``timer_wake_ns``).
+
 Error frames (SocketCAN delivers the controller's reports to every socket) are
 counted and logged, never handed to the DSP: firmware sees frames, not them.
 """
@@ -23,9 +32,30 @@ from collections.abc import Callable
 import can
 
 from firmware_emulator.dsp import Dsp
+from hil_bench.bus.codec import ActuatorCommand, contract
 from hil_bench.core.clock import Clock
 
 log = logging.getLogger("firmware_emulator")
+
+
+COMMAND_SLACK = 1.5  # periods after a command before the DSP wakes on its own
+
+
+def timer_wake_ns(
+    deadline_ns: int, last_command_ns: int | None, period_ns: int, watchdog_ns: int
+) -> int:
+    """When the real-time loop wakes for the DSP's timers (``deadline_ns``, its next).
+
+    While commands come (one within ``COMMAND_SLACK`` periods), a timer due before the next
+    one is expected waits for it, and runs when that command is handled. The watchdog
+    (``watchdog_ns`` after the last command) is later than that wake, so it is never
+    deferred; with a watchdog that short, nothing is."""
+    if last_command_ns is None:
+        return deadline_ns
+    expected_ns = last_command_ns + int(COMMAND_SLACK * period_ns)
+    if watchdog_ns <= expected_ns - last_command_ns:
+        return deadline_ns
+    return max(deadline_ns, expected_ns)
 
 
 class EmulatorNode:
@@ -88,12 +118,24 @@ class EmulatorNode:
         bus = self.bus
         dsp = self.dsp
         clock = self.clock
+        cmd_id = contract().frame_id(ActuatorCommand)
+        period_ns = dsp.config.period_us * 1000
+        watchdog_ns = int(dsp.config.watchdog_ms * 1e6)
+        last_cmd_ns: int | None = None  # while ENABLED: when the last command came
+        realtime = dsp.mode == "realtime"  # lock-step timers follow the commands anyway
         while not stop.is_set():
-            wait_ns = dsp.next_deadline_ns() - clock.now_ns()
-            timeout = min(max(wait_ns / 1e9, 0.0), max_wait_s)
+            now_ns = clock.now_ns()
+            wake_ns = timer_wake_ns(dsp.next_deadline_ns(), last_cmd_ns, period_ns, watchdog_ns)
+            timeout = min(max((wake_ns - now_ns) / 1e9, 0.0), max_wait_s)
             msg = bus.recv(timeout)
             if msg is not None:
+                if realtime and msg.arbitration_id == cmd_id and not msg.is_error_frame:
+                    last_cmd_ns = clock.now_ns()
                 self._send(self._frame(msg))
+                if not dsp.enabled:
+                    last_cmd_ns = None
+            elif last_cmd_ns is not None and clock.now_ns() < wake_ns:
+                continue  # woken early (max_wait_s): the deferred timers are not due
             self._send(dsp.on_time(clock.now_ns()))
             if self._events_logged < len(dsp.events):
                 self._log_events()
