@@ -8,9 +8,19 @@ keeps the floor's ticks whose deadlines fall inside its loop: a paired
 comparison. (Before, the floor was measured before the run: not paired, and
 up to 10 s of blank screen at the start of a real-time run.)
 
+Placement, as cyclictest's practice: the measuring thread on the CPU whose
+latency is wanted (the loop's), at the priority of interest (the loop's). Left
+free to migrate (it did, 250-860 times in 3000 ticks, measured), it ran on
+whichever CPU was free and measured neither. On the loop's CPU at the same FIFO
+priority neither can preempt the other, so once the loop's first deadline is
+known the floor's deadlines are put half a period (plus half the spin) after the
+loop's: its spin and the loop's never overlap.
+
 Protocol on the child's stdout: one line ``ready <policy> <priority>`` once it
 is scheduled and its first tick is in (the parent waits for it, not for a delay); on
-SIGTERM, a line ``samples N`` and N (deadline_ns, lateness_ns) int64 pairs.
+SIGTERM, a line ``samples N`` and N (deadline_ns, lateness_ns) int64 pairs. On its
+stdin, one line ``phase <t0_ns>``: the loop's first deadline, to keep clear of
+(answered ``phased <deadline>`` once its first tick on that phase is in).
 The child dies with its parent (PR_SET_PDEATHSIG). It imports nothing heavy:
 its start-up overlaps the bench's own.
 """
@@ -79,9 +89,15 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
     p.add_argument("--priority", type=int, default=0)
     p.add_argument("--spin-ns", type=int, default=200_000)
     p.add_argument("--rttime-us", type=int, default=200_000)
+    p.add_argument("--cpu", type=int, default=None, help="the loop's CPU")
     a = p.parse_args(argv)
     api = osapi or LinuxOs()
     granted, prio = "normal", 0
+    if a.cpu is not None:
+        try:
+            api.set_affinity({a.cpu})
+        except OSError as exc:
+            print(f"floor: CPU {a.cpu} refused: {exc}", file=sys.stderr)
     if a.policy != "normal":
         try:
             api.set_scheduler(_POLICIES[a.policy], a.priority)
@@ -104,6 +120,8 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
     clock = MonotonicClock(spin_ns=a.spin_ns)
     out = sys.stdout.buffer
     period_ns = a.period_us * 1000
+    phase_in = _phase_input()
+    phased = False
     try:
         t0 = clock.now_ns() + period_ns
         k = 0
@@ -112,10 +130,19 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
             clock.sleep_until(deadline)
             late.append(clock.now_ns() - deadline)
             deadlines.append(deadline)
-            if k == 0:  # looping: the first tick is in
-                out.write(f"ready {granted} {prio}\n".encode())
+            if len(late) == 1 or phased:  # looping; or the first tick at the loop's phase
+                line = f"phased {deadline}" if phased else f"ready {granted} {prio}"
+                out.write(f"{line}\n".encode())
                 out.flush()
+                phased = False
             k += 1
+            if phase_in is not None and select.select([phase_in], [], [], 0)[0]:
+                loop_t0 = _phase(phase_in.readline())
+                phase_in = None  # one phase a run (or EOF): no more polling
+                if loop_t0 is not None:
+                    t0 = beside_ns(loop_t0, period_ns, a.spin_ns, clock.now_ns())
+                    k = 0
+                    phased = True
     except _Stop:
         pass
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -127,11 +154,40 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
     return 0
 
 
+def beside_ns(loop_t0_ns: int, period_ns: int, spin_ns: int, now_ns: int) -> int:
+    """The floor's next deadline after ``now_ns`` on the grid (period + spin) / 2 after the
+    loop's (``loop_t0_ns`` + k periods): each one's spin ends half a period from the other's."""
+    grid = loop_t0_ns + (period_ns + spin_ns) // 2
+    k = max(0, -(-(now_ns + spin_ns - grid) // period_ns))  # the first one not yet spun into
+    return grid + k * period_ns
+
+
+def _phase_input() -> IO[bytes] | None:
+    try:
+        sys.stdin.buffer.fileno()  # not a real file (e.g. under a test runner): no phase
+    except (AttributeError, OSError, ValueError):
+        return None
+    return sys.stdin.buffer
+
+
+def _phase(line: bytes) -> int | None:
+    words = line.split()
+    if len(words) == 2 and words[0] == b"phase" and words[1].lstrip(b"-").isdigit():
+        return int(words[1])
+    return None
+
+
 class ReferenceFloor:
     """The parent's handle: ``start`` (returns once the child is looping), ``stop``, ``close``."""
 
     def __init__(
-        self, *, period_us: int, policy: str = "normal", priority: int = 0, spin_ns: int = 200_000
+        self,
+        *,
+        period_us: int,
+        policy: str = "normal",
+        priority: int = 0,
+        spin_ns: int = 200_000,
+        cpu: int | None = None,
     ) -> None:
         self.cmd = [
             sys.executable,
@@ -145,6 +201,7 @@ class ReferenceFloor:
             str(priority),
             "--spin-ns",
             str(spin_ns),
+            *(["--cpu", str(cpu)] if cpu is not None else []),
         ]
         self.proc: subprocess.Popen[bytes] | None = None
         self._stderr: IO[bytes] | None = None
@@ -161,7 +218,7 @@ class ReferenceFloor:
         with children_shielded(tracker=False):
             self.proc = subprocess.Popen(
                 self.cmd,
-                stdin=subprocess.DEVNULL,
+                stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 stderr=self._stderr,
                 preexec_fn=child_of_this_process(),
@@ -185,6 +242,15 @@ class ReferenceFloor:
         self.policy, self.priority = line[1], int(line[2])
         return self
 
+    def phase(self, loop_t0_ns: int) -> None:
+        """Tell the child the loop's first deadline: it keeps its own clear of the loop's."""
+        proc = self.proc
+        if proc is None or proc.stdin is None:
+            return
+        with contextlib.suppress(OSError):  # a floor that is gone is reported at stop
+            proc.stdin.write(f"phase {loop_t0_ns}\n".encode())
+            proc.stdin.flush()
+
     def stop(self, timeout_s: float = 10.0) -> FloorSamples | None:
         """End the child and return its ticks (None if it is gone, never started, or does
         not answer SIGTERM within ``timeout_s``: the end of a run must never hang on it)."""
@@ -200,10 +266,14 @@ class ReferenceFloor:
                 proc.kill()
                 return None
             head = proc.stdout.readline().split()
+            while head and head[0] == b"phased":
+                head = proc.stdout.readline().split()
             n = int(head[1]) if len(head) == 2 and head[0] == b"samples" else 0
             raw = proc.stdout.read(16 * n)
         finally:
             proc.stdout.close()
+            if proc.stdin is not None:
+                proc.stdin.close()
             _reap(proc)
         pairs = array("q", raw[: 16 * (len(raw) // 16)])
         if sys.byteorder != "little":  # pragma: no cover
@@ -214,8 +284,10 @@ class ReferenceFloor:
         """Idempotent; every exit path of the run calls it."""
         proc, self.proc = self.proc, None
         if proc is not None:
-            if proc.stdout is not None:
-                proc.stdout.close()
+            for pipe in (proc.stdin, proc.stdout):
+                if pipe is not None:
+                    with contextlib.suppress(OSError):  # stdin: a child already gone
+                        pipe.close()
             if proc.poll() is None:
                 proc.kill()
             _reap(proc)
@@ -246,12 +318,19 @@ class ConcurrentFloor:
     ``close`` on every exit path. A floor that cannot start is reported, not fatal."""
 
     def __init__(
-        self, *, period_us: int, policy: str, priority: int, spin_ns: int, enabled: bool
+        self,
+        *,
+        period_us: int,
+        policy: str,
+        priority: int,
+        spin_ns: int,
+        enabled: bool,
+        cpu: int | None = None,
     ) -> None:
         self.period_us = period_us
         self.enabled = enabled
         self._floor = ReferenceFloor(
-            period_us=period_us, policy=policy, priority=priority, spin_ns=spin_ns
+            period_us=period_us, policy=policy, priority=priority, spin_ns=spin_ns, cpu=cpu
         )
         self._running = False
         self._window_ns: tuple[int, int] | None = None
@@ -275,7 +354,10 @@ class ConcurrentFloor:
             warn(f"{exc}: no reference floor in this run")
 
     @contextmanager
-    def beside(self) -> Iterator[None]:
+    def beside(self, loop_t0_ns: int | None = None) -> Iterator[None]:
+        """Around the loop, whose first deadline is ``loop_t0_ns`` (the floor keeps clear)."""
+        if self._running and loop_t0_ns is not None:
+            self._floor.phase(loop_t0_ns)
         start = time.monotonic_ns()  # the floor's clock: CLOCK_MONOTONIC, shared by processes
         try:
             yield

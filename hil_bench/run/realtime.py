@@ -156,6 +156,14 @@ def plan_cpus(settings: RtSettings, allowed: set[int]) -> tuple[int | None, int 
     return loop, emu
 
 
+def loop_cpu(settings: RtSettings, osapi: OsApi | None = None) -> int | None:
+    """The CPU the loop is pinned to (None: real time off, or not allowed here): the
+    reference floor measures there."""
+    if settings.request == "off":
+        return None
+    return plan_cpus(settings, (osapi or LinuxOs()).get_affinity())[0]
+
+
 def emulator_cpu(settings: RtSettings, osapi: OsApi | None = None) -> int | None:
     """The CPU a child emulator is pinned to (None: real time off, or no second CPU)."""
     if settings.request == "off":
@@ -326,6 +334,7 @@ __all__ = [
     "RtSettings",
     "child_sched",
     "emulator_cpu",
+    "loop_cpu",
     "plan_cpus",
     "realtime_loop",
 ]

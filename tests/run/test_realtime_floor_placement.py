@@ -1,0 +1,51 @@
+"""The concurrent floor measures on the loop's CPU, with its deadlines clear of the loop's.
+
+Left free, the floor migrated between the CPUs (hundreds of times in a 3 s run) and
+measured whichever was free; on the loop's CPU at the same FIFO priority, a floor
+whose spin overlapped the loop's would delay it and be delayed by it.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+
+from hil_bench.run.floor import ReferenceFloor, beside_ns
+from hil_bench.run.realtime import RtSettings, loop_cpu
+
+US = 1_000
+MS = 1_000_000
+
+
+def test_floor_deadlines_sit_half_a_period_after_the_loops():
+    t0 = 1_000 * MS
+    # grid: t0 + (1000 + 200) / 2 µs; the first whose spin has not begun
+    assert beside_ns(t0, MS, 200 * US, t0) == t0 + 600 * US
+    assert beside_ns(t0, MS, 200 * US, t0 + 401 * US) == t0 + 1600 * US
+    assert beside_ns(t0, MS, 200 * US, t0 - 5 * MS) == t0 + 600 * US  # before the loop
+    assert beside_ns(t0, MS, 0, t0 + 7 * MS + 1) == t0 + 7500 * US
+
+
+def test_the_floor_is_pinned_to_the_loops_cpu_and_takes_its_phase():
+    cpu = loop_cpu(RtSettings(request="try"))
+    assert cpu is not None and cpu == max(os.sched_getaffinity(0))  # the loop's default
+    floor = ReferenceFloor(period_us=1000, cpu=cpu).start()
+    try:
+        assert floor.proc is not None and floor.proc.stdout is not None
+        assert os.sched_getaffinity(floor.proc.pid) == {cpu}
+        t0 = 123 * MS + 456  # the loop's first deadline: any phase
+        floor.phase(t0)
+        ready, _, _ = select.select([floor.proc.stdout], [], [], 60)  # a safety net only
+        assert ready
+        word, first = floor.proc.stdout.readline().split()  # the floor's answer, an event
+        assert word == b"phased" and (int(first) - t0) % MS == 600 * US
+        samples = floor.stop()
+    finally:
+        floor.close()
+    assert samples is not None
+    after = [d for d in samples.deadline_ns if d >= int(first)]
+    assert after and all((d - t0) % MS == 600 * US for d in after)
+
+
+def test_loop_cpu_is_none_without_real_time():
+    assert loop_cpu(RtSettings(request="off")) is None
