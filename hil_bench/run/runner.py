@@ -80,6 +80,7 @@ from hil_bench.run.realtime import (
     RtSettings,
     child_sched,
     emulator_cpu,
+    loop_cpu,
     realtime_loop,
 )
 from hil_bench.run.session import Session, SetupError, shut_down
@@ -202,6 +203,7 @@ class Runner:
             priority=self.rt.priority if fifo else 0,
             spin_ns=self.clock.spin_ns if isinstance(self.clock, MonotonicClock) else 0,
             enabled=not self.lockstep and options.measure_floor,
+            cpu=loop_cpu(self.rt, self.opt.realtime_os),  # measured where the loop runs
         )
 
     @property
@@ -469,7 +471,7 @@ class Runner:
                             realtime=not self.lockstep,
                         )  # fmt: skip
                         self.inj.arm(self.pacer.t0_ns)  # time zero of the faults; plausibility
-                        with self.floor.beside():
+                        with self.floor.beside(self.pacer.t0_ns):
                             self.loop.run(self.pacer)
                 except Stop as exc:
                     decision = exc.decision
