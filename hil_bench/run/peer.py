@@ -87,6 +87,11 @@ class InProcessEmulator:
             self.thread = EmulatorThread(self.node).start()
         self.description = f"in-process emulator ({'lock-step' if self.lockstep else 'thread'})"
 
+    @property
+    def rt_tid(self) -> int | None:
+        """The DSP thread, which the run gives its real-time policy (None: lock-step)."""
+        return self.thread.native_id if self.thread is not None else None
+
     def pump(self) -> None:
         if self.lockstep:
             self.node.service()
@@ -174,15 +179,22 @@ class ProcessEmulator:
                 stdin=subprocess.DEVNULL,
                 stdout=self._log,
                 stderr=subprocess.STDOUT,
-                preexec_fn=_child_setup(cpu, sched),
+                preexec_fn=_child_setup(cpu),
             )
         # the pid is an event the bench reports (tests signal the child by it)
         self._log.write(f"hil-bench: firmware-emulator pid {self.proc.pid}\n")
         self._log.flush()
         self.cpu = cpu
+        self.sched = sched
         where = f", CPU {cpu}" if cpu is not None else ""
         where += f", priority {sched[1]}" if sched is not None else ""
         self.description = f"firmware-emulator process (pid {self.proc.pid}{where})"
+
+    @property
+    def rt_tid(self) -> int | None:
+        """The thread the run gives its real-time policy once the child is up (its main
+        thread runs the DSP); None: real time off."""
+        return self.proc.pid if self.sched is not None else None
 
     def pump(self) -> None:
         pass
@@ -209,10 +221,15 @@ class ProcessEmulator:
         self._log.close()
 
 
-def _child_setup(cpu: int | None, sched: tuple[int, int] | None) -> Callable[[], None]:
-    """preexec: die with the parent; real time: run on ``cpu`` (the loop has another) with
-    the loop's (policy, priority), as the in-process DSP thread does: at normal priority a
-    loaded machine starves the DSP and the host sees only stale answers."""
+def _child_setup(cpu: int | None) -> Callable[[], None]:
+    """preexec: die with the parent; real time: run on ``cpu`` (the loop has another).
+
+    Not the loop's policy: the child's start-up (a fresh interpreter's imports, 0.4 s
+    here and up to 15 s on a busy VM) would run at SCHED_FIFO, with no RLIMIT_RTTIME,
+    and hold its CPU against every thread of that priority or below (a cyclictest beside
+    it on that CPU: 726 ms max, 6.2 ms without; measured). The run gives the policy to
+    ``rt_tid`` once the DSP answers, as to the in-process DSP thread: at normal priority
+    a loaded machine starves the DSP."""
 
     parent_pid = os.getpid()
 
@@ -221,8 +238,6 @@ def _child_setup(cpu: int | None, sched: tuple[int, int] | None) -> Callable[[],
         with contextlib.suppress(OSError):  # best effort; the host's report has its own
             if cpu is not None:
                 os.sched_setaffinity(0, {cpu})
-            if sched is not None:
-                os.sched_setscheduler(0, sched[0], os.sched_param(sched[1]))
 
     return setup
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import select
+from pathlib import Path
 
 from hil_bench.run.floor import ReferenceFloor, beside_ns
 from hil_bench.run.realtime import RtSettings, loop_cpu
@@ -49,3 +50,21 @@ def test_the_floor_is_pinned_to_the_loops_cpu_and_takes_its_phase():
 
 def test_loop_cpu_is_none_without_real_time():
     assert loop_cpu(RtSettings(request="off")) is None
+
+
+def test_the_emulator_child_starts_at_normal_priority(tmp_path):
+    """Its interpreter's start-up (imports: 0.4 s, up to 15 s on a busy VM) ran at the
+    loop's SCHED_FIFO on the DSP's CPU, unguarded by RLIMIT_RTTIME, holding that CPU
+    against every thread of that priority. The policy is the run's to give once the
+    child is up (``rt_tid``, a companion of the loop)."""
+    from hil_bench.run import peer
+    from hil_bench.scenario.schema import load_scenario
+
+    sc = load_scenario(Path(__file__).parents[2] / "scenarios" / "realtime_contact.yaml")
+    emu = peer.ProcessEmulator(sc, peer.private_virtual_bus(), tmp_path, sched=(os.SCHED_FIFO, 80))
+    try:
+        # Popen has returned: the child has exec'd, its policy is the one it starts with
+        assert os.sched_getscheduler(emu.proc.pid) == os.SCHED_OTHER
+        assert emu.rt_tid == emu.proc.pid
+    finally:
+        emu.close()
