@@ -395,9 +395,9 @@ class Runner:
         """ENABLE and the loop under the requested OS policy (SCHED_FIFO, mlock, CPU, GC
         off), undone after; ``require`` refused raises ``SetupError`` before ENABLE.
 
-        An in-process emulator's DSP thread gets the same policy: the loop waits for it."""
-        dsp_thread = peer.thread if isinstance(peer, InProcessEmulator) else None
-        tid = dsp_thread.native_id if dsp_thread is not None else None
+        The emulator's DSP (an in-process thread, or a child process once it is up) gets
+        the same policy: the loop waits for it."""
+        tid = peer.rt_tid if isinstance(peer, (InProcessEmulator, ProcessEmulator)) else None
         try:
             with realtime_loop(
                 self.rt,
