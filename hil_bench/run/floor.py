@@ -9,12 +9,14 @@ comparison. (Before, the floor was measured before the run: not paired, and
 up to 10 s of blank screen at the start of a real-time run.)
 
 Placement, as cyclictest's practice: the measuring thread on the CPU whose
-latency is wanted (the loop's), at the priority of interest (the loop's). Left
-free to migrate (it did, 250-860 times in 3000 ticks, measured), it ran on
-whichever CPU was free and measured neither. On the loop's CPU at the same FIFO
-priority neither can preempt the other, so once the loop's first deadline is
-known the floor's deadlines are put half a period (plus half the spin) after the
-loop's: its spin and the loop's never overlap.
+latency is wanted (the loop's), at the priority of interest: one above the
+loop's, the latency of that CPU to a thread the bench cannot delay. Left free to
+migrate (it did, 250-860 times in 3000 ticks, measured), it ran on whichever CPU
+was free and measured neither. At the loop's own priority on its CPU the loop's
+cycle delayed it (``--emulator process``: floor p99 141-232 µs beside a bench's
+22-23 µs, against 16.8 µs beside 79 µs one above; same minutes). Once the loop's
+first deadline is known the floor's deadlines are put half a period (plus half
+the spin) after the loop's, so that its spin never preempts the loop's wake.
 
 Protocol on the child's stdout: one line ``ready <policy> <priority>`` once it
 is scheduled and its first tick is in (the parent waits for it, not for a delay); on
@@ -152,6 +154,12 @@ def floor_main(argv: list[str] | None = None, osapi: OsApi | None = None) -> int
         out.write(struct.pack("<qq", d, x))
     out.flush()
     return 0
+
+
+def above(policy: str, priority: int) -> int:
+    """The floor's priority: one above the loop's (a real-time policy), so that nothing of
+    the bench can delay it on the loop's CPU."""
+    return min(priority + 1, 99) if policy != "normal" else priority
 
 
 def beside_ns(loop_t0_ns: int, period_ns: int, spin_ns: int, now_ns: int) -> int:
@@ -330,7 +338,11 @@ class ConcurrentFloor:
         self.period_us = period_us
         self.enabled = enabled
         self._floor = ReferenceFloor(
-            period_us=period_us, policy=policy, priority=priority, spin_ns=spin_ns, cpu=cpu
+            period_us=period_us,
+            policy=policy,
+            priority=above(policy, priority),
+            spin_ns=spin_ns,
+            cpu=cpu,
         )
         self._running = False
         self._window_ns: tuple[int, int] | None = None

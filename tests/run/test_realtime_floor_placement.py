@@ -68,3 +68,21 @@ def test_the_emulator_child_starts_at_normal_priority(tmp_path):
         assert emu.rt_tid == emu.proc.pid
     finally:
         emu.close()
+
+
+def test_the_floor_runs_one_above_the_loop():
+    """At the loop's own priority on its CPU, the loop's cycle delayed the floor."""
+    from hil_bench.run.floor import ConcurrentFloor
+
+    def cmd(policy: str, priority: int) -> list[str]:
+        f = ConcurrentFloor(
+            period_us=1000, policy=policy, priority=priority, spin_ns=0, enabled=True
+        )
+        return f._floor.cmd
+
+    fifo = cmd("fifo", 80)
+    assert fifo[fifo.index("--priority") + 1] == "81"
+    top = cmd("fifo", 99)
+    assert top[top.index("--priority") + 1] == "99"  # the highest there is
+    normal = cmd("normal", 0)
+    assert normal[normal.index("--priority") + 1] == "0"
