@@ -12,8 +12,8 @@ recording, no traffic log), ``thread-log`` with the traffic log alone and ``thre
 with the recording alone, through the library: which writer costs the loop what.
 With ``--checkout``, every run of this checkout is followed by the same run of each
 other checkout (``PYTHONPATH``), so a shared machine's load hits them alike.
-The bench's send lateness is set beside the floor's (a bare sleep-loop process with
-the same policy, running during the run). Goals (issue 13):
+The bench's send lateness is set beside the floor's (a bare sleep-loop process on the
+loop's CPU, one priority above it, running during the run). Goals (issue 13):
 p99 ≤ 1.1 × the floor's p99, and p99 ≤ 150 µs when the machine is idle; the load
 average is printed with each run, since "idle" is the machine's, not ours.
 

@@ -10,13 +10,14 @@ up to 10 s of blank screen at the start of a real-time run.)
 
 Placement, as cyclictest's practice: the measuring thread on the CPU whose
 latency is wanted (the loop's), at the priority of interest: one above the
-loop's, the latency of that CPU to a thread the bench cannot delay. Left free to
-migrate (it did, 250-860 times in 3000 ticks, measured), it ran on whichever CPU
-was free and measured neither. At the loop's own priority on its CPU the loop's
-cycle delayed it (``--emulator process``: floor p99 141-232 µs beside a bench's
-22-23 µs, against 16.8 µs beside 79 µs one above; same minutes). Once the loop's
-first deadline is known the floor's deadlines are put half a period (plus half
-the spin) after the loop's, so that its spin never preempts the loop's wake.
+loop's, the latency of that CPU to a thread the bench cannot delay. Left free
+to migrate (it did, 36-862 times in 3000 ticks, over 250 in 6 of 8 runs,
+measured), it ran on whichever CPU was free and measured neither. At the
+loop's own priority on its CPU the loop's cycle delayed it (``--emulator
+process``: floor p99 141-232 µs beside a bench's 22-23 µs, against 16.8 µs
+beside 79 µs one above; same minutes). Once the loop's first deadline is known
+the floor's deadlines are put half a period (plus half the spin) after the
+loop's, so that its spin never preempts the loop's wake.
 
 Protocol on the child's stdout: one line ``ready <policy> <priority>`` once it
 is scheduled and its first tick is in (the parent waits for it, not for a delay); on
