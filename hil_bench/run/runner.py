@@ -80,6 +80,7 @@ from hil_bench.run.realtime import (
     RtSettings,
     child_sched,
     emulator_cpu,
+    loop_cpu,
     realtime_loop,
 )
 from hil_bench.run.session import Session, SetupError, shut_down
@@ -202,6 +203,7 @@ class Runner:
             priority=self.rt.priority if fifo else 0,
             spin_ns=self.clock.spin_ns if isinstance(self.clock, MonotonicClock) else 0,
             enabled=not self.lockstep and options.measure_floor,
+            cpu=loop_cpu(self.rt, self.opt.realtime_os),  # measured where the loop runs
         )
 
     @property
@@ -393,9 +395,9 @@ class Runner:
         """ENABLE and the loop under the requested OS policy (SCHED_FIFO, mlock, CPU, GC
         off), undone after; ``require`` refused raises ``SetupError`` before ENABLE.
 
-        An in-process emulator's DSP thread gets the same policy: the loop waits for it."""
-        dsp_thread = peer.thread if isinstance(peer, InProcessEmulator) else None
-        tid = dsp_thread.native_id if dsp_thread is not None else None
+        The emulator's DSP (an in-process thread, or a child process once it is up) gets
+        the same policy: the loop waits for it."""
+        tid = peer.rt_tid if isinstance(peer, (InProcessEmulator, ProcessEmulator)) else None
         try:
             with realtime_loop(
                 self.rt,
@@ -469,7 +471,7 @@ class Runner:
                             realtime=not self.lockstep,
                         )  # fmt: skip
                         self.inj.arm(self.pacer.t0_ns)  # time zero of the faults; plausibility
-                        with self.floor.beside():
+                        with self.floor.beside(self.pacer.t0_ns):
                             self.loop.run(self.pacer)
                 except Stop as exc:
                     decision = exc.decision
