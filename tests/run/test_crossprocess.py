@@ -175,8 +175,10 @@ def test_killing_the_runner_lets_the_watchdog_disable_the_motors(tmp_path):
             "239.74.163.14",
             "--set",
             "dsp.watchdog_ms=40",
+            # The host must not stop itself (a DISABLE) before the kill: a loaded machine's
+            # stall of 50 cycles did that once in 11 runs, and then the DSP never faults.
             "--set",
-            "host.max_missing_cycles=50",
+            "host.max_missing_cycles=10000",
             "--set",
             "duration_s=120",
             "--set",
