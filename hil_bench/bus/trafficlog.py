@@ -1,7 +1,8 @@
 """The raw traffic log: every frame the host sent and received, in a standard format.
 
-The loop only appends ``(msg, is_rx, t_s)`` to a queue (lock-step: a writer thread's)
-or to a batch for a writer process's pipe (real time: ``TrafficLog(process=True)``);
+The loop only appends ``(msg, is_rx, t_s)`` to a batch for a writer process's pipe
+(``TrafficLog(process=True)``), or to a writer thread's queue where no process can be
+forked in lock-step;
 the writer hands them to python-can's writer chosen by suffix (``.log`` candump by default,
 ``.asc``, ``.blf``). Timestamps come from the run's clock (simulated time in
 lock-step, the monotonic clock in real time) offset to the wall-clock epoch at
@@ -188,10 +189,13 @@ def _write_log(
 class TrafficLog:
     """The loop's handle on the log: ``add`` is O(1) and does no I/O.
 
-    ``process=False``: a writer thread of this process (lock-step: no deadline to
-    miss). ``process=True`` (real time): a writer process, fed frame batches through a
-    non-blocking pipe (``hil_bench.bus.spool``), so no thread of the loop's process can
-    hold its GIL; frames it could not take in time are dropped and counted in ``error``.
+    ``process=False``: a writer thread of this process. ``process=True``: a writer
+    process, fed frame batches through a non-blocking pipe (``hil_bench.bus.spool``), so
+    no thread of the loop's process holds its GIL (formatting every frame in a thread
+    costs the loop a third of its time, and each of its syscalls a GIL hand-over).
+    Real time: a spawned one, and frames it could not take in time are dropped and
+    counted in ``error``. ``fork`` (lock-step): forked, so it starts at once;
+    ``lossless``: a writer that falls behind is waited for, never dropped from.
     """
 
     def __init__(
@@ -202,6 +206,8 @@ class TrafficLog:
         channel: str = DEFAULT_CHANNEL,
         wire_bitrate: int | None = None,
         process: bool = False,
+        fork: bool = False,
+        lossless: bool = False,
     ) -> None:
         """``wire_bitrate``: model wire times at this rate (lock-step); None: times as given."""
         if path.suffix not in SUFFIXES:
@@ -219,7 +225,9 @@ class TrafficLog:
         self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
         if process:
             args = (path, epoch_s, channel, wire_bitrate)
-            self._proc = WriterProcess(_write_log, args, name="can-log")
+            self._proc = WriterProcess(
+                _write_log, args, name="can-log", fork=fork, lossless=lossless
+            )
             self._thread: threading.Thread | None = None
         else:
             self._file = _LogFile(path, epoch_s, channel, wire_bitrate)

@@ -432,9 +432,16 @@ class Runner:
             own = True
         self.rec.trace = self.trace
         if run_dir is not None and opt.canlog:
-            # real time: a writer process (no thread of this process may hold the GIL)
+            # A writer process: no thread of this process may hold the GIL (real time: the
+            # deadlines; lock-step: a thread formatting every frame costs the loop a third).
+            # Lock-step forks it, losslessly; where it cannot fork, a thread.
+            fork = self.lockstep and forkable()
             self.canlog = TrafficLog(
-                run_dir / f"traffic{opt.canlog}", epoch_s=time.time(), process=not self.lockstep
+                run_dir / f"traffic{opt.canlog}",
+                epoch_s=time.time(),
+                process=fork or not self.lockstep,
+                fork=fork,
+                lossless=self.lockstep,
             )
         return own
 

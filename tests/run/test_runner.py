@@ -293,3 +293,21 @@ def test_the_trace_records_the_commands_sent_after_the_host_limit():
     assert r.report.host.torque_limited_cycles > 0
     sent = np.abs(np.concatenate([r.trace.column("cmd1_nmm"), r.trace.column("cmd2_nmm")]))
     assert np.nanmax(sent) <= 40.0
+
+
+def test_lockstep_writers_leave_no_thread_in_the_loops_process(tmp_path):
+    """The traffic log's writer formats every frame: as a thread it held the loop's GIL a
+    third of the time. Lock-step forks it (losslessly), as the recording's writer."""
+    threads: list[int] = []
+
+    def on_phase(name: str) -> None:
+        if name == "running":
+            threads.append(threading.active_count())
+
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    opts = RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.2, on_phase=on_phase)
+    r = run_scenario(sc, opts)
+    assert threads == [1]
+    assert r.report.artifact_errors == [] and r.report.recording_error is None
+    logged = (tmp_path / "traffic.log").read_text().splitlines()
+    assert len(logged) == r.report.frames.sent + r.report.frames.received
