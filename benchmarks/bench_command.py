@@ -6,7 +6,9 @@
 Each run is ``hil-bench run scenarios/glass_plate_contact.yaml -q`` in a fresh
 interpreter (``python -c``, so start-up counts), timed from inside by
 ``getrusage``: *own* is the command's process, *writer* its children (a lock-step
-run's recording writer). With ``--checkout``, the runs of every checkout
+run's writers: the recording and the traffic log). *loop ×* is the run's own
+``timing.realtime_factor`` (simulated s per wall s, bring-up included, with the
+recording and the traffic log on). With ``--checkout``, the runs of every checkout
 alternate, so a shared machine's load hits them alike; each checkout runs from
 its own source tree (``PYTHONPATH``) with this interpreter's packages.
 """
@@ -14,6 +16,7 @@ its own source tree (``PYTHONPATH``) with this interpreter's packages.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -41,7 +44,7 @@ print(time.perf_counter() - t0, own.ru_utime + own.ru_stime, kids.ru_utime + kid
 """
 
 
-def one_run(checkout: Path) -> tuple[float, float, float]:
+def one_run(checkout: Path) -> tuple[float, float, float, float]:
     with tempfile.TemporaryDirectory() as out:
         env = {**os.environ, "PYTHONPATH": str(checkout)}
         scenario = checkout / "scenarios" / "glass_plate_contact.yaml"
@@ -55,7 +58,9 @@ def one_run(checkout: Path) -> tuple[float, float, float]:
             check=True,
         )
         wall_s, own_s, writer_s = map(float, done.stdout.split()[-3:])
-        return wall_s, own_s, writer_s
+        (report,) = Path(out).glob("*/report.json")
+        factor = json.loads(report.read_text())["timing"]["realtime_factor"]
+        return wall_s, own_s, writer_s, factor
 
 
 def main() -> int:
@@ -64,12 +69,18 @@ def main() -> int:
     ap.add_argument("--checkout", type=Path, action="append", default=[])
     a = ap.parse_args()
     checkouts = [ROOT, *(c.resolve() for c in a.checkout)]
-    print("| checkout | wall s | own CPU s | writer CPU s | load avg |\n|---|---|---|---|---|")
+    print(
+        "| checkout | wall s | own CPU s | writer CPU s | loop × real time | load avg |\n"
+        "|---|---|---|---|---|---|"
+    )
     for _ in range(a.runs):
         for c in checkouts:
-            wall_s, own_s, writer_s = one_run(c)
+            wall_s, own_s, writer_s, factor = one_run(c)
             load = os.getloadavg()[0]
-            print(f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {load:.1f} |")
+            print(
+                f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {factor:.1f} "
+                f"| {load:.1f} |"
+            )
     return 0
 
 
