@@ -28,7 +28,7 @@ from typing import Any
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
-from can.interfaces.virtual import VirtualBus
+from can.interfaces.virtual import VirtualBus, channels_lock
 
 from hil_bench.bus.codec import contract
 from hil_bench.bus.message import copy_message
@@ -45,7 +45,26 @@ class InProcessBus(VirtualBus):
     costs ≈1.5 µs. Everything else, the channel registry included, is python-can's,
     so an ``InProcessBus`` and a plain ``virtual`` bus on one channel talk to each
     other.
+
+    Its receive queue is a ``queue.SimpleQueue`` when unbounded (``rx_queue_size=0``,
+    the default): the same ``put``/``get`` calls the virtual bus makes, in C, without
+    ``queue.Queue``'s Python-level condition variables (≈2 µs a frame sent and received,
+    and each empty poll raises ``queue.Empty`` either way).
     """
+
+    def __init__(self, channel: Any = "channel-0", rx_queue_size: int = 0, **kwargs: Any):
+        super().__init__(channel=channel, rx_queue_size=rx_queue_size, **kwargs)
+        if rx_queue_size:
+            return  # python-can's bounded queue: it drops the oldest frame when full
+        fast: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        with channels_lock:
+            while True:  # a frame already sent to it stays (none, unless another thread sends)
+                try:
+                    fast.put(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            self.channel[self.channel.index(self.queue)] = fast  # type: ignore[call-overload]
+            self.queue = fast  # type: ignore[assignment]
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()

@@ -560,3 +560,38 @@ def test_in_process_bus_talks_to_python_cans_virtual_bus_and_copies():
         plain.send(codec.Sender("FINGER_DSP").encode(codec.Encoders((3.0, 4.0), 0)))
         back = fast.recv(1.0)
         assert back is not None and codec.Receiver("HOST").receive(back).check is codec.Check.OK
+
+
+def test_in_process_bus_queue_keeps_order_wakes_a_waiting_receiver_and_detaches():
+    """Its receive queue is a SimpleQueue (cheaper per frame); python-can's semantics stay:
+    order, an empty poll is None, a blocking receive wakes on a send from another thread,
+    a closed bus no longer collects frames, and a bounded queue is still python-can's."""
+    import threading
+
+    from can.interfaces.virtual import channels
+
+    from hil_bench.bus.open import BusSpec, open_bus
+
+    tx = codec.Sender("HOST")
+    a = open_bus(BusSpec("virtual", "queue-test"))
+    b = open_bus(BusSpec("virtual", "queue-test"))
+    sent = [tx.encode(codec.ActuatorCommand((float(i), 0.0))) for i in range(5)]
+    for m in sent:
+        a.send(m)
+    assert [bytes(b.recv(0.0).data) for _ in sent] == [bytes(m.data) for m in sent]  # type: ignore[union-attr]
+    assert b.recv(0.0) is None
+    late = tx.encode(codec.ActuatorCommand((9.0, 0.0)))
+    t = threading.Thread(target=a.send, args=(late,))
+    t.start()
+    got = b.recv(10.0)
+    t.join()
+    assert got is not None and bytes(got.data) == bytes(late.data)
+    b.shutdown()
+    assert len(channels["queue-test"]) == 1  # only a's queue: b's left with it
+    a.shutdown()
+    bounded = open_bus(BusSpec("virtual", "queue-test", args={"rx_queue_size": 2}))
+    with bounded, can.Bus(interface="virtual", channel="queue-test", ignore_config=True) as c:
+        c.send(sent[0])
+        c.send(sent[1])
+        with pytest.raises(can.CanOperationError):  # python-can's bounded queue is full
+            c.send(sent[2], timeout=0.001)
