@@ -208,6 +208,7 @@ class TrafficLog:
         process: bool = False,
         fork: bool = False,
         lossless: bool = False,
+        batch_frames: int = FRAMES_PER_BATCH,
     ) -> None:
         """``wire_bitrate``: model wire times at this rate (lock-step); None: times as given."""
         if path.suffix not in SUFFIXES:
@@ -220,6 +221,7 @@ class TrafficLog:
         self._refused = 0  # the sends of those frames (each one batch)
         self.error: BaseException | None = None  # the first write failure, for the report
         self._batch: list[_Wire] = []
+        self.batch_frames = batch_frames  # frames per pipe write (a writer process)
         self._proc: WriterProcess | None = None
         self._file: _LogFile | None = None
         self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
@@ -249,7 +251,7 @@ class TrafficLog:
             self._queue.put((msg, is_rx, t_s))
             return
         self._batch.append(_to_wire(msg, is_rx, t_s))
-        if len(self._batch) >= FRAMES_PER_BATCH:
+        if len(self._batch) >= self.batch_frames:
             self._send_batch()
 
     def _send_batch(self) -> None:

@@ -41,7 +41,7 @@ from hil_bench.bus.canerror import explain
 from hil_bench.bus.open import BusError, BusSpec, open_bus
 from hil_bench.bus.proof import admit
 from hil_bench.bus.replay import ReplayBus, ReplayError
-from hil_bench.bus.trafficlog import TrafficLog, dbc_bitrate
+from hil_bench.bus.trafficlog import FRAMES_PER_BATCH, TrafficLog, dbc_bitrate
 from hil_bench.control import Measurement
 from hil_bench.control import hybrid as controller
 from hil_bench.core.clock import Clock, MonotonicClock, SimClock
@@ -95,6 +95,12 @@ from hil_bench.scenario.schema import Scenario, reference_arrays
 
 #: Signals that stop a run safely (DISABLE, report kept); the CLI exits 128 + n.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+#: Lock-step hands its writers fewer, larger items: each pipe write wakes a writer that,
+#: on a busy machine, preempts the loop (≈1 s of simulated time each; a killed run loses
+#: at most that, and a stop of any other kind flushes everything).
+LOCKSTEP_FLUSH_ROWS = 1000
+LOCKSTEP_BATCH_FRAMES = 3072
 
 #: The phases a run reports through ``RunOptions.on_phase``, in order.
 PHASES = (
@@ -428,6 +434,7 @@ class Runner:
                     path, root=opt.root, spawn=opt.spawn, connect=opt.connect,
                     chunk_rows=None if self.lockstep else 1000, fork=self.lockstep,
                     lossless=self.lockstep,
+                    flush_rows=LOCKSTEP_FLUSH_ROWS if self.lockstep else 100,
                 )  # fmt: skip
             own = True
         self.rec.trace = self.trace
@@ -442,6 +449,7 @@ class Runner:
                 process=fork or not self.lockstep,
                 fork=fork,
                 lossless=self.lockstep,
+                batch_frames=LOCKSTEP_BATCH_FRAMES if self.lockstep else FRAMES_PER_BATCH,
             )
         return own
 
