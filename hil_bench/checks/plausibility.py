@@ -54,6 +54,10 @@ from hil_bench.scenario.plausibility import DETECTION_NAMES, DetectionName, Plau
 
 __all__ = ["DETECTION_NAMES", "DetectionName", "Monitor", "PlausibilityParams"]
 
+#: The saturation bits as a plain int: ``&`` on an ``IntFlag`` builds a flag in Python
+#: (≈1 µs a cycle for two of them); on ints it is one C operation.
+_SATURATED = int(SensorStatus.SENSOR1_SATURATED | SensorStatus.SENSOR2_SATURATED)
+
 Pair = tuple[float, float]
 
 Finding = tuple[str, str]  # (detection name, detail)
@@ -115,7 +119,7 @@ class Monitor:
             return out
         # torque range and sensor status
         t1, t2 = meas.joint_torque_nmm
-        sat = status & (SensorStatus.SENSOR1_SATURATED | SensorStatus.SENSOR2_SATURATED)
+        sat = int(status) & _SATURATED
         if sat or abs(t1) >= p.torque_limit_nmm or abs(t2) >= p.torque_limit_nmm:
             out.append(("torque_out_of_range", f"torques ({t1:.1f}, {t2:.1f}) N·mm"))
         if p.stuck_cycles:

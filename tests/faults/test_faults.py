@@ -553,3 +553,17 @@ def test_frozen_encoder_needs_reference_motion_in_free_space():
     for k in range(15):  # standing still: an unchanged encoder is expected
         m.observe(Phase.FREE, Reference(k * 0.001, (0.0, 10.0), (0.0, 0.0)))
         assert _feed(m, k, (-10.0, 10.0), t=(float(k % 2), 40.0 + k % 3)) == []
+
+
+def test_a_saturated_sensor_status_bit_alone_is_out_of_range_a_fault_bit_is_not():
+    """The status bits are read as plain ints (faster than IntFlag ops): the same verdicts."""
+    S = codec.SensorStatus
+    for status, expected in [
+        (S.SENSOR1_SATURATED, ["torque_out_of_range"]),
+        (S.SENSOR2_SATURATED, ["torque_out_of_range"]),
+        (S.SENSOR1_FAULT | S.SENSOR2_FAULT, []),
+        (S.OK, []),
+    ]:
+        m = _monitor()
+        e = (0.0, 0.0)
+        assert [n for n, _ in m.check(_meas(e), e, status, 0, 40.0)] == expected, status
