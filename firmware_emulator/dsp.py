@@ -333,19 +333,22 @@ class Dsp:
     def _check_limits(self, now_ns: int, out: list[can.Message]) -> None:
         if self.state is not frames.DspState.ENABLED:
             return
+        # written out for both joints: this runs for every command
         ps = self.plant_state
         margin = self.config.joint_limit_margin_deg
-        for (lo, hi), q, name in zip(
-            transmission.JOINT_RANGE_DEG, ps.joint_deg, ("abduction", "flexion"), strict=True
-        ):
-            if q < lo - margin or q > hi + margin:
-                self._fault(frames.Fault.JOINT_LIMIT, now_ns, out, f"{name} at {q:.2f} deg")
-                return
+        (lo1, hi1), (lo2, hi2) = transmission.JOINT_RANGE_DEG
+        q1, q2 = ps.joint_deg
+        bad = ("abduction", q1) if q1 < lo1 - margin or q1 > hi1 + margin else None
+        if bad is None and (q2 < lo2 - margin or q2 > hi2 + margin):
+            bad = ("flexion", q2)
+        if bad is not None:
+            self._fault(frames.Fault.JOINT_LIMIT, now_ns, out, f"{bad[0]} at {bad[1]:.2f} deg")
+            return
         limit = self.config.over_torque_nmm
-        for t, name in zip(ps.link_torque_nmm, ("joint1", "joint2"), strict=True):
-            if abs(t) > limit:
-                self._fault(frames.Fault.OVER_TORQUE, now_ns, out, f"{name} torque {t:.0f} N·mm")
-                return
+        t1, t2 = ps.link_torque_nmm
+        if abs(t1) > limit or abs(t2) > limit:
+            name, t = ("joint1", t1) if abs(t1) > limit else ("joint2", t2)
+            self._fault(frames.Fault.OVER_TORQUE, now_ns, out, f"{name} torque {t:.0f} N·mm")
 
     def on_time(self, now_ns: int) -> list[can.Message]:
         """Run the DSP's timers up to ``now_ns``: boot, watchdog, plant (real time), heartbeat."""

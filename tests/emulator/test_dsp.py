@@ -238,3 +238,27 @@ def test_receiver_check_counts_host_side(bench):
     for _ in range(30):
         rx += bench.step()
     assert all(r.check is codec.Check.OK for r in rx)
+
+
+def test_limit_checks_name_the_first_joint_out_of_range_or_over_torque():
+    """The per-command limit checks (written out for speed): which joint, which fault."""
+    import dataclasses
+
+    from firmware_emulator.dsp import DspEventKind
+
+    cases = [
+        (dict(joint_deg=(0.0, 95.0)), codec.Fault.JOINT_LIMIT, "flexion at 95.00 deg"),
+        (dict(joint_deg=(-25.0, 95.0)), codec.Fault.JOINT_LIMIT, "abduction at -25.00 deg"),
+        (dict(link_torque_nmm=(0.0, -1500.0)), codec.Fault.OVER_TORQUE, "joint2 torque -1500"),
+        (dict(link_torque_nmm=(1450.0, 1500.0)), codec.Fault.OVER_TORQUE, "joint1 torque 1450"),
+        (dict(joint_deg=(float("nan"), 20.0)), codec.Fault.NONE, None),  # as before: no fault
+    ]
+    for change, fault, text in cases:
+        dsp = Dsp(PlantParams(), DspConfig(boot_ms=0, over_torque_nmm=1400.0), mode="lockstep")
+        dsp.on_time(0)
+        dsp.state = codec.DspState.ENABLED
+        dsp.plant_state = dataclasses.replace(dsp.plant_state, **change)
+        dsp._check_limits(1000, [])
+        assert dsp.faults == fault, change
+        faults = [e.detail for e in dsp.events if e.kind is DspEventKind.FAULT]
+        assert (text is None and not faults) or (text is not None and text in faults[0]), faults
