@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -297,17 +299,24 @@ def test_the_trace_records_the_commands_sent_after_the_host_limit():
 
 def test_lockstep_writers_leave_no_thread_in_the_loops_process(tmp_path):
     """The traffic log's writer formats every frame: as a thread it held the loop's GIL a
-    third of the time. Lock-step forks it (losslessly), as the recording's writer."""
-    threads: list[int] = []
-
-    def on_phase(name: str) -> None:
-        if name == "running":
-            threads.append(threading.active_count())
-
-    sc = load_scenario(SC / "glass_plate_contact.yaml")
-    opts = RunOptions(out_dir=tmp_path, handle_sigint=False, duration_s=0.2, on_phase=on_phase)
-    r = run_scenario(sc, opts)
+    third of the time. Lock-step forks it (losslessly), as the recording's writer. In a
+    fresh interpreter: this one may hold other threads, and then no writer is forked."""
+    code = f"""
+import json, threading
+from pathlib import Path
+from hil_bench.run.runner import RunOptions, run_scenario
+from hil_bench.scenario.schema import load_scenario
+threads = []
+on_phase = lambda name: name == "running" and threads.append(threading.active_count())
+sc = load_scenario(Path({str(SC / "glass_plate_contact.yaml")!r}))
+out = Path({str(tmp_path)!r})
+r = run_scenario(sc, RunOptions(out_dir=out, duration_s=0.2, on_phase=on_phase))
+print(json.dumps([threads, r.report.artifact_errors, r.report.recording_error,
+                  r.report.frames.sent + r.report.frames.received]))
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    threads, artifact_errors, recording_error, frames = json.loads(done.stdout.splitlines()[-1])
     assert threads == [1]
-    assert r.report.artifact_errors == [] and r.report.recording_error is None
-    logged = (tmp_path / "traffic.log").read_text().splitlines()
-    assert len(logged) == r.report.frames.sent + r.report.frames.received
+    assert artifact_errors == [] and recording_error is None
+    assert len((tmp_path / "traffic.log").read_text().splitlines()) == frames
