@@ -708,6 +708,24 @@ def _stiction(rates: F64, friction: F64) -> tuple[float, float] | None:
     return float(beta[0]), math.sqrt(max(float(cov[0, 0]), 0.0)) * t975 / 1.96
 
 
+def steady_velocity(th: F64, dt: float) -> float | None:
+    """The mean velocity of an encoder window, or None if it is too slow or not steady.
+
+    Steady: the mean velocity of each of its ``STEADY_PARTS`` parts stays within
+    ``STEADY_TOLERANCE`` of the window's (a part's 50 cycles resolve 0.02 deg/s; a
+    Savitzky-Golay velocity of quantised counts would be noisier).
+    """
+    n = th.size
+    q = n // STEADY_PARTS
+    mean_w = float(th[n - 1] - th[0]) / ((n - 1) * dt)
+    if abs(mean_w) < MIN_STEADY_DEG_S:
+        return None
+    parts = np.diff(th[0:n:q]) / (q * dt)
+    if np.abs(parts - mean_w).max() > STEADY_TOLERANCE * abs(mean_w):
+        return None
+    return mean_w
+
+
 def _steady_sliding(
     pp: _Prepared,
     i: int,
@@ -731,16 +749,11 @@ def _steady_sliding(
     net = g * _lag(pp.u[:, i], lag_s, pp.dt) - transmitted
     speeds: list[float] = []
     dry: list[float] = []
-    n, q = STEADY_CYCLES, STEADY_CYCLES // STEADY_PARTS
+    n = STEADY_CYCLES
     for a, b in _runs(free & np.isfinite(th) & np.isfinite(net)):
         for k in range(a, b - n + 1, n):
-            # Mean velocities of the window and of its parts (a part's 50 cycles resolve
-            # 0.02 deg/s; a Savitzky-Golay velocity of quantised counts would be noisier).
-            mean_w = float(th[k + n - 1] - th[k]) / ((n - 1) * pp.dt)
-            if abs(mean_w) < MIN_STEADY_DEG_S:
-                continue
-            parts = np.diff(th[k : k + n : q]) / (q * pp.dt)
-            if np.abs(parts - mean_w).max() > STEADY_TOLERANCE * abs(mean_w):
+            mean_w = steady_velocity(th[k : k + n], pp.dt)
+            if mean_w is None:
                 continue
             speeds.append(abs(mean_w))
             load = abs(float(transmitted[k : k + n].mean()))
