@@ -716,11 +716,12 @@ def steady_velocity(th: F64, dt: float) -> float | None:
     Savitzky-Golay velocity of quantised counts would be noisier).
     """
     n = th.size
-    q = n // STEADY_PARTS
     mean_w = float(th[n - 1] - th[0]) / ((n - 1) * dt)
     if abs(mean_w) < MIN_STEADY_DEG_S:
         return None
-    parts = np.diff(th[0:n:q]) / (q * dt)
+    # Every part's ends, the window's last sample too (``th[0:n:q]`` left out the last part).
+    ends = np.linspace(0, n - 1, STEADY_PARTS + 1).round().astype(np.intp)
+    parts = np.diff(th[ends]) / (np.diff(ends) * dt)
     if np.abs(parts - mean_w).max() > STEADY_TOLERANCE * abs(mean_w):
         return None
     return mean_w
