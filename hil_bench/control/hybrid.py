@@ -70,8 +70,9 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 from hil_bench.control import position, switching, torque, velocity
-from hil_bench.control.params import ControllerParams
+from hil_bench.control.params import ControllerParams, TorqueChirp, TorqueSine, TorqueStep
 from hil_bench.control.switching import Phase
+from hil_bench.control.torque import FlatSegment
 from hil_bench.core.transmission import (
     Pair,
     actuator_to_joint_torque,
@@ -194,6 +195,8 @@ class Derived:
         "kfi",
         "kp",
         "params",
+        "profile1",
+        "profile2",
         "ramp",
         "release_cycles",
         "release_thr",
@@ -250,6 +253,9 @@ class Derived:
         self.use_sensor = k.torque_source == "sensor"
         self.target1 = k.target_nmm if self.tdof == 0 else 0.0
         self.target2 = k.target_nmm if self.tdof == 1 else 0.0
+        flat = _flat_profile(k.then)
+        self.profile1 = flat if self.tdof == 0 else ()
+        self.profile2 = flat if self.tdof == 1 else ()
         # Which DoFs go to torque control on contact: S, or the whole joint.
         self.torque1 = (not ing.selection) or self.tdof == 0
         self.torque2 = (not ing.selection) or self.tdof == 1
@@ -261,6 +267,24 @@ class Derived:
         # Columns of A^-T: how one N·mm on a DoF moves each actuator's command.
         self.w1 = joint_to_actuator_torque((1.0, 0.0))
         self.w2 = joint_to_actuator_torque((0.0, 1.0))
+
+
+def _flat_profile(segments: list[TorqueStep | TorqueSine | TorqueChirp]) -> tuple[FlatSegment, ...]:
+    """``contact.then`` as back-to-back (start, end, offset, amplitude, f0, sweep) tuples."""
+    out: list[FlatSegment] = []
+    start_s = 0.0
+    for seg in segments:
+        end_s = start_s + seg.duration_s
+        if isinstance(seg, TorqueSine):
+            shape = (seg.sine_amplitude_nmm, seg.sine_frequency_hz, 0.0)
+        elif isinstance(seg, TorqueChirp):
+            sweep = (seg.chirp_to_hz - seg.chirp_from_hz) / seg.duration_s
+            shape = (seg.chirp_amplitude_nmm, seg.chirp_from_hz, sweep)
+        else:
+            shape = (0.0, 0.0, 0.0)
+        out.append((start_s, end_s, seg.offset_nmm, *shape))
+        start_s = end_s
+    return tuple(out)
 
 
 def _gravity(c: Derived, theta2_deg: float) -> float:
@@ -447,12 +471,16 @@ def step(
     sat1, sat2 = state.saturation_sign
     if not pos1:
         td1 = torque.desired_torque(t_s, switch_t_s, ts1, c.target1, c.ramp, c.interp)
+        if c.profile1:
+            td1 += torque.profile_offset(t_s - switch_t_s - c.ramp, c.profile1)
         di = c.kfi * (td1 - text1)
         if not torque.blocked_by_saturation(di, c.w1[0], c.w1[1], sat1, sat2):
             i1 = torque.integrate(i1, di, c.clamp)
         u1 = i1 + thr1
     if not pos2:
         td2 = torque.desired_torque(t_s, switch_t_s, ts2, c.target2, c.ramp, c.interp)
+        if c.profile2:
+            td2 += torque.profile_offset(t_s - switch_t_s - c.ramp, c.profile2)
         di = c.kfi * (td2 - text2)
         if not torque.blocked_by_saturation(di, c.w2[0], c.w2[1], sat1, sat2):
             i2 = torque.integrate(i2, di, c.clamp)

@@ -33,11 +33,12 @@ Interpretations of the paper that show up as parameters (docs/design.md §3):
 
 from __future__ import annotations
 
-from typing import Any, Literal
+import math
+from typing import Annotated, Any, Literal
 
-from pydantic import ValidationError, model_validator
+from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
 
-from hil_bench.core.declared import Declared, param
+from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, param
 
 DoFName = Literal["abduction", "flexion"]
 
@@ -85,6 +86,86 @@ class Gains(Declared):
     epsilon_nmm: float = param(
         0.5, unit="N·mm", ge=0, le=50, doc="SNRF margin ε above static friction (paper)"
     )
+
+
+class KeyedProblems(ValueError):
+    """Problems that span keys, each with its key path below the model that raised them."""
+
+    def __init__(self, problems: list[tuple[tuple[str | int, ...], str]]) -> None:
+        super().__init__("; ".join(f"{'.'.join(map(str, k))}: {m}" for k, m in problems))
+        self.problems = problems
+
+
+#: The joint torque sensors' range: a desired torque beyond it could never be measured.
+TORQUE_TARGET_LIMIT_NMM = 1500.0
+_PROFILE_DURATION: Any = param(
+    ..., unit="s", ge=MIN_DURATION_S, le=MAX_RUN_S, doc="length of the segment; a run's at most"
+)
+_OFFSET_NMM: Any = param(
+    0.0,
+    unit="N·mm",
+    ge=-2 * TORQUE_TARGET_LIMIT_NMM,
+    le=2 * TORQUE_TARGET_LIMIT_NMM,
+    doc="added to target_nmm (target + offset ± amplitude is checked against ±1500 N·mm)",
+)
+
+
+class TorqueStep(Declared):
+    """Hold ``target_nmm + offset_nmm`` for ``duration_s``."""
+
+    offset_nmm: float = _OFFSET_NMM
+    duration_s: float = _PROFILE_DURATION
+
+
+class TorqueSine(Declared):
+    """``target + offset + amplitude·sin(2π f τ)``, τ from the segment's start."""
+
+    sine_amplitude_nmm: float = param(
+        ..., unit="N·mm", ge=0, le=TORQUE_TARGET_LIMIT_NMM, doc="amplitude around the target"
+    )
+    sine_frequency_hz: float = param(..., unit="Hz", gt=0, le=100, doc="frequency")
+    offset_nmm: float = _OFFSET_NMM
+    duration_s: float = _PROFILE_DURATION
+
+
+class TorqueChirp(Declared):
+    """A linear chirp from ``chirp_from_hz`` to ``chirp_to_hz`` around ``target + offset``.
+
+    The phase ``2π (f0 τ + (f1 - f0) τ² / 2 duration)`` starts at zero, so the desired torque
+    leaves the target without a jump; a frequency response needs the band swept smoothly,
+    which a row of sines does only at their own frequencies.
+    """
+
+    chirp_amplitude_nmm: float = param(
+        ..., unit="N·mm", ge=0, le=TORQUE_TARGET_LIMIT_NMM, doc="amplitude around the target"
+    )
+    chirp_from_hz: float = param(..., unit="Hz", ge=0, le=100, doc="frequency at the start")
+    chirp_to_hz: float = param(..., unit="Hz", ge=0, le=100, doc="frequency at the end")
+    offset_nmm: float = _OFFSET_NMM
+    duration_s: float = _PROFILE_DURATION
+
+
+def _torque_segment_tag(value: Any) -> str | None:
+    if isinstance(value, dict):
+        if "sine_amplitude_nmm" in value:
+            return "sine"
+        if "chirp_amplitude_nmm" in value:
+            return "chirp"
+        return "step"
+    for tag, cls in (("step", TorqueStep), ("sine", TorqueSine), ("chirp", TorqueChirp)):
+        if isinstance(value, cls):
+            return tag
+    return None
+
+
+TorqueSegment = Annotated[
+    Annotated[TorqueStep, Tag("step")]
+    | Annotated[TorqueSine, Tag("sine")]
+    | Annotated[TorqueChirp, Tag("chirp")],
+    Discriminator(_torque_segment_tag),
+]
+#: The union's tags, which an error location carries and a key path drops.
+TORQUE_SEGMENT_TAGS = {"step", "sine", "chirp"}
 
 
 class ContactParams(Declared):
@@ -135,6 +216,16 @@ class ContactParams(Declared):
         unit="",
         doc="T_measured from the joint torque sensors, or from the last command (sensorless)",
     )
+    then: list[TorqueSegment] = Field(
+        default_factory=list,
+        max_length=100,
+        description="T_d after the ramp, segment by segment on top of target_nmm, then "
+        "target_nmm again: {offset_nmm, duration_s}, {sine_amplitude_nmm, "
+        "sine_frequency_hz, duration_s} or {chirp_amplitude_nmm, chirp_from_hz, "
+        "chirp_to_hz, duration_s}, each with an optional offset_nmm (excitation in "
+        "contact, e.g. for identify)",
+        json_schema_extra={"unit": ""},
+    )
 
     @model_validator(mode="after")
     def _release_below_threshold(self) -> ContactParams:
@@ -143,6 +234,52 @@ class ContactParams(Declared):
                 "release_threshold_nmm must be below threshold_nmm, or contact would chatter"
             )
         return self
+
+    @model_validator(mode="after")
+    def _profile_within_sensor_range(self) -> ContactParams:
+        """Each segment's extreme desired torque inside the sensors' range (sign of the target)."""
+        problems: list[tuple[tuple[str | int, ...], str]] = []
+        for i, seg in enumerate(self.then):
+            amplitude = 0.0 if isinstance(seg, TorqueStep) else _amplitude_nmm(seg)
+            centre = self.target_nmm + seg.offset_nmm
+            peak = max(abs(centre + amplitude), abs(centre - amplitude))
+            if peak > TORQUE_TARGET_LIMIT_NMM:
+                key = "offset_nmm" if amplitude == 0.0 else _amplitude_key(seg)
+                problems.append(
+                    (
+                        ("then", i, key),
+                        f"target_nmm + offset_nmm ± amplitude reaches {peak:g} N·mm, "
+                        f"outside ±{TORQUE_TARGET_LIMIT_NMM:g} N·mm",
+                    )
+                )
+            elif self.target_nmm and (
+                math.copysign(1.0, self.target_nmm) * centre - amplitude
+                < self.release_threshold_nmm
+            ):
+                problems.append(
+                    (
+                        ("then", i, _amplitude_key(seg)),
+                        f"the desired torque reaches {centre - amplitude:g} .. "
+                        f"{centre + amplitude:g} N·mm, below release_threshold_nmm "
+                        f"({self.release_threshold_nmm:g}) on the target's side: the "
+                        "controller would let go of the contact",
+                    )
+                )
+        if problems:
+            raise KeyedProblems(problems)
+        return self
+
+
+def _amplitude_nmm(seg: TorqueSine | TorqueChirp) -> float:
+    return seg.sine_amplitude_nmm if isinstance(seg, TorqueSine) else seg.chirp_amplitude_nmm
+
+
+def _amplitude_key(seg: TorqueStep | TorqueSine | TorqueChirp) -> str:
+    if isinstance(seg, TorqueSine):
+        return "sine_amplitude_nmm"
+    if isinstance(seg, TorqueChirp):
+        return "chirp_amplitude_nmm"
+    return "offset_nmm"
 
 
 class GravityModel(Declared):
@@ -272,7 +409,7 @@ class ControllerParams(Declared):
 
 
 def _key_path(loc: tuple[int | str, ...]) -> str:
-    return ".".join(str(part) for part in loc) or "<root>"
+    return ".".join(str(part) for part in loc if part not in TORQUE_SEGMENT_TAGS) or "<root>"
 
 
 def load_controller_params(mapping: dict[str, Any] | None) -> ControllerParams:
@@ -290,8 +427,12 @@ def load_controller_params(mapping: dict[str, Any] | None) -> ControllerParams:
     except ValidationError as exc:
         lines = []
         for err in exc.errors():
-            path = "controller." + _key_path(tuple(err["loc"])) if err["loc"] else "controller"
-            lines.append(f"{path}: {err['msg']}")
+            loc = ("controller", *err["loc"])
+            problem = err.get("ctx", {}).get("error")
+            if isinstance(problem, KeyedProblems):
+                lines += [f"{_key_path((*loc, *k))}: {m}" for k, m in problem.problems]
+            else:
+                lines.append(f"{_key_path(loc)}: {err['msg']}")
         raise ControllerParamsError(
             "invalid controller parameters:\n  " + "\n  ".join(lines)
         ) from exc

@@ -19,6 +19,11 @@
   never sees the full 270 N·mm error at once, which is how the paper prevents
   windup. Without it ``T_d`` is a step to the target. In the switching cycle
   itself ``T_d = T``, so with interpolation the first integral step is zero.
+- **Profile** (ours, ``contact.then``): after the ramp, ``T_d`` follows declared
+  segments on top of the target (steps, sines, chirps), then the target again;
+  a time-varying target is what excites the contact's dynamics (its damping)
+  while the loop holds the contact. With interpolation off the profile still
+  starts ``ramp_s`` after the switch.
 - **Anti-windup** beyond the paper: ``|I| ≤ integrator_clamp_nmm`` always, and
   an integral step is dropped when it would push further into the saturation
   of an actuator that was saturated in the previous cycle (conditional
@@ -26,6 +31,14 @@
 """
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+#: One profile segment flattened for the hot path: (start_s, end_s, offset_nmm, amplitude_nmm,
+#: from_hz, sweep_hz_per_s), times from the profile's start; a sine has no sweep, a step no
+#: amplitude.
+FlatSegment = tuple[float, float, float, float, float, float]
 
 
 def desired_torque(
@@ -45,6 +58,20 @@ def desired_torque(
     if frac <= 0.0:
         return start_nmm
     return start_nmm + (target_nmm - start_nmm) * frac
+
+
+def profile_offset(tau_s: float, segments: Sequence[FlatSegment]) -> float:
+    """The profile's addition to the target at ``tau_s`` after its start (0 outside it)."""
+    if tau_s < 0.0:
+        return 0.0
+    for start_s, end_s, offset, amplitude, from_hz, sweep in segments:
+        if tau_s < end_s:
+            if tau_s < start_s:
+                return 0.0
+            tau = tau_s - start_s
+            phase = 2.0 * math.pi * tau * (from_hz + 0.5 * sweep * tau)
+            return offset + amplitude * math.sin(phase)
+    return 0.0
 
 
 def blocked_by_saturation(

@@ -29,7 +29,7 @@ from pydantic import (
 
 from firmware_emulator.dsp import DspConfig
 from firmware_emulator.params import PlantParams
-from hil_bench.control.params import ControllerParams
+from hil_bench.control.params import TORQUE_SEGMENT_TAGS, ControllerParams, KeyedProblems
 from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, param
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 from hil_bench.core.yamlsource import (
@@ -473,10 +473,8 @@ class Scenario(Declared):
         return self
 
 
-class _CrossCheckError(ValueError):
-    def __init__(self, problems: list[tuple[KeyPath, str]]) -> None:
-        super().__init__("; ".join(m for _, m in problems))
-        self.problems = problems
+class _CrossCheckError(KeyedProblems):
+    """The scenario's cross-checks, with key paths from the document's top."""
 
 
 def _initial_of(plant: PlantParams, joint: str) -> float | None:
@@ -658,7 +656,10 @@ def _format_loc(loc: tuple[Any, ...]) -> KeyPath:
     return tuple(
         p
         for p in loc
-        if not (isinstance(p, str) and (p in SEGMENT_TAGS or p in FAULT_KINDS or "[" in p))
+        if not (
+            isinstance(p, str)
+            and (p in SEGMENT_TAGS or p in TORQUE_SEGMENT_TAGS or p in FAULT_KINDS or "[" in p)
+        )
     )
 
 
@@ -666,11 +667,11 @@ def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) 
     lines: list[str] = []
     for err in exc.errors():
         ctx_err = err.get("ctx", {}).get("error")
-        if isinstance(ctx_err, _CrossCheckError):
-            for path, msg in ctx_err.problems:
-                lines.append(_line(located, path, msg, overridden))
-            continue
         path = _format_loc(tuple(err["loc"]))
+        if isinstance(ctx_err, KeyedProblems):
+            for sub, msg in ctx_err.problems:
+                lines.append(_line(located, (*path, *sub), msg, overridden))
+            continue
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             from hil_bench.scenario.keys import did_you_mean  # keys reads this schema
