@@ -56,7 +56,8 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import lfilter
+from scipy.optimize import least_squares
+from scipy.signal import cont2discrete, lfilter
 from scipy.stats import f as f_dist
 from scipy.stats import t as student_t
 
@@ -117,6 +118,15 @@ REST_OUTLIER_NMM = 25.0
 CONTACT_NMM = 40.0
 #: Instrument lag for contact (cycles): past the torque chain's correlation time.
 IV_LAG = 8
+#: Half window (cycles) in which a motion in contact that goes back and forth is a reversal.
+REVERSAL_HALF_CYCLES = 300
+#: Contact held this many cycles (1 s) or longer is used for the contact's dynamics.
+MIN_CONTACT_RUN_CYCLES = 1000
+#: Cycles at the start of each contact run left out of that fit: the link model starts at rest
+#: there, and its slowest mode, about (D_t + D_e) / (K_t + K_e) ≈ 12 ms, has to die out.
+CONTACT_SETTLE_CYCLES = 200
+#: The contact fit's budget of model evaluations per start (it converges in 5-15).
+CONTACT_MAX_EVALUATIONS = 60
 #: Instrument lag for regressors built from a smoothed torque: past the smoothing window too.
 LOAD_IV_LAG = 2 * SG_HALF + IV_LAG + 5
 
@@ -273,6 +283,15 @@ def _runs(mask: B) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
+def _inflation(resid: F64) -> float:
+    """``(1 + rho) / (1 - rho)`` for the residuals' lag-1 autocorrelation rho (clipped to
+    0 .. 0.99): how many times fewer independent samples there are than residuals."""
+    if resid.size <= 3:
+        return 1.0
+    rho = float(np.clip(np.corrcoef(resid[:-1], resid[1:])[0, 1], 0.0, 0.99))
+    return (1.0 + rho) / (1.0 - rho)
+
+
 def _ols(
     x: F64, y: F64, z: F64 | None = None, *, autocorrelated: bool = True
 ) -> tuple[F64, F64, float, F64]:
@@ -293,12 +312,7 @@ def _ols(
     resid = y - x @ beta
     n, k = x.shape
     s2 = float(resid @ resid) / max(n - k, 1)
-    rho = (
-        float(np.clip(np.corrcoef(resid[:-1], resid[1:])[0, 1], 0.0, 0.99))
-        if autocorrelated and n > 3
-        else 0.0
-    )
-    cov = sandwich * s2 * (1.0 + rho) / (1.0 - rho)
+    cov = sandwich * s2 * (_inflation(resid) if autocorrelated else 1.0)
     tss = float(((y - y.mean()) ** 2).sum())
     r2 = 1.0 - float(resid @ resid) / tss if tss > 0 else 0.0
     return np.asarray(beta, dtype=np.float64), np.asarray(cov, dtype=np.float64), r2, resid
@@ -863,6 +877,7 @@ def _contact(
     offsets: tuple[float, float],
     grav: tuple[float, float],
     stiffness: float,
+    defaults: PlantParams,
     ident: Identification,
 ) -> None:
     """Plate position and the series stiffness of transmission and plate, from the ramp and hold.
@@ -917,42 +932,6 @@ def _contact(
         f"series stiffness of transmission and plate in contact: {ks:.4g} N·mm/deg "
         f"(95 % {series.ci_low:.4g} .. {series.ci_high:.4g})"
     )
-    split = 1.0 / ks - 1.0 / stiffness if ks > 0 else -1.0
-    link = ident.get("joint.flexion_link_inertia_nmm_s2_per_deg")
-    jl = link.value if link is not None and link.identified else math.nan
-    curvature = (2 * math.pi * 10.0) ** 2 * jl * split * stiffness / (stiffness + 1.0 / split)
-    ident.add(
-        Estimate(
-            keys[0][0],
-            1.0 / split if split > 0 else math.nan,
-            math.nan,
-            math.nan,
-            keys[0][1],
-            method,
-            False,
-            "the bus sees the plate only in series with the transmission spring (no link-side "
-            "encoder): the split shows only in the contact's frequency response, "
-            f"T/p = K_s·(1 - ω²·J_l·K_t / (K_e·(K_t + K_e)) + ...), {curvature:.1%} at 10 Hz "
-            "here, and the torque-controlled contact moves only in its slow ramp (no "
-            "torque-mode chirp in the scenarios); the plant file gets the plate stiffness that "
-            "gives the measured series stiffness with its transmission stiffness (derived)",
-        )
-    )
-    if series.identified and split > 0:
-        ident.derived.append(
-            Estimate(
-                keys[0][0],
-                1.0 / split,
-                math.nan,
-                math.nan,
-                keys[0][1],
-                f"derived: series stiffness {ks:.4g} N·mm/deg with the transmission's "
-                f"{stiffness:.4g} N·mm/deg",
-                False,
-                "not identified",
-            )
-        )
-    _series_damping(ident, keys[1], float(beta[2]), math.sqrt(cov[2, 2]), rate[idx])
     ident.fits.append(
         Fit(
             "contact (flexion external torque)",
@@ -964,47 +943,190 @@ def _contact(
         )
     )
 
+    tr, plate = defaults.transmission, defaults.plate
+    start = (
+        tr.flexion_stiffness_nmm_per_deg,
+        tr.damping_nmm_s_per_deg,
+        plate.stiffness_nmm_per_deg,
+        plate.damping_nmm_s_per_deg,
+    )
+    _contact_dynamics(pp, ext, rho, series, stiffness, start, ident)
 
-def _series_damping(
-    ident: Identification, key: tuple[str, str], damping: float, sd: float, rate: F64
-) -> None:
-    """The plate's damping, seen like its stiffness only in series with the transmission.
 
-    Two spring-dampers in series act at low frequency as ``K_s + s·D_s`` with
-    ``D_s = (D_t·K_e² + D_e·K_t²) / (K_t + K_e)²``: the contact regression's rate term
-    estimates ``D_s``. Shown, never written: the only penetration rates in the contact
-    scenario are the approach's end and the slow torque ramp, and there the rate term also
-    takes the link's deceleration and the torque loop's transients (in ground-truth runs
-    +1 % and +37 % off, the second with an interval that excluded the truth). Even a
-    reliable ``D_s`` would give the plate's own ``D_e`` only with the transmission's
-    stiffness and damping, which the bus does not give.
+def _contact_model(theta: F64, p: F64, jl: float, dt: float, rho: float) -> F64:
+    """The flexion sensor's reading for motor-side angles ``p``, the link starting at rest.
+
+    The link (inertia ``J_l``) sits between the transmission's spring-damper (``K_t``, ``D_t``)
+    and the plate's (``K_e``, ``D_e``): ``J_l q'' = K_t (p - q) + D_t (p' - q') - K_e q - D_e q'``
+    in deviations from the start (constants go to the fit's offset), and the sensor reads
+    ``T = K_t (p - q) + D_t (p' - q')`` through its low-pass. ``p`` is sampled, so the link is
+    discretised exactly with a first-order hold on it.
     """
-    est = _est("plate.series_damping_nmm_s_per_deg", damping, sd, key[1], "contact IV")
-    est.identified = False
-    ident.series["damping"] = est
-    peak = float(np.percentile(np.abs(rate), 99)) if rate.size else 0.0
+    kt, dtr, ke, de = (float(v) for v in theta)
+    den = np.array([jl, dtr + de, kt + ke])
+    dp = p - p[0]
+    q_num, q_den, _ = cont2discrete((np.array([dtr, kt]), den), dt, method="foh")
+    v_num, v_den, _ = cont2discrete((np.array([dtr, kt, 0.0]), den), dt, method="foh")
+    q = lfilter(np.ravel(q_num), q_den, dp)
+    v = lfilter(np.ravel(v_num), v_den, dp)
+    return _lowpass(kt * (dp - q) + dtr * (np.gradient(dp, dt) - v), rho)
+
+
+def _contact_dynamics(
+    pp: _Prepared,
+    ext: F64,
+    rho: float,
+    series: Estimate,
+    stiffness: float,
+    start: tuple[float, float, float, float],
+    ident: Identification,
+) -> None:
+    """The plate's stiffness and damping apart from the transmission's, from held contact.
+
+    Output error: the link model (``_contact_model``) is driven by the measured motor-side
+    angle and fitted to the measured link torque (Gauss-Newton on the logarithms of ``K_t``,
+    ``D_t``, ``K_e``, ``D_e``, one offset per contact run, ``J_l`` from free space). The
+    sensor's noise enters only the output: the torque loop feeds it back into ``p`` one loop
+    delay later, while the residual it leaves is the noise itself, which the model's
+    prediction from ``p`` does not contain (no regressor is a measured torque). A
+    time-varying torque target against the plate (``contact.then``: the contact scenario's
+    chirp) makes the series pair's frequency response visible; without the link's inertia
+    between the two springs the pair would be symmetric, so the swapped split (transmission
+    as plate) is fitted too and must fit significantly worse. The interval is the fit's
+    covariance, widened for the residuals' autocorrelation.
+    """
+    keys = {
+        "ke": ("plate.stiffness_nmm_per_deg", "N·mm/deg"),
+        "de": ("plate.damping_nmm_s_per_deg", "N·mm·s/deg"),
+        "kt": ("transmission.flexion_stiffness_nmm_per_deg", "N·mm/deg"),
+    }
+    method = "contact output error: link between transmission and plate, driven by p"
+    link = ident.get("joint.flexion_link_inertia_nmm_s2_per_deg")
+    contact = pp.valid & np.isfinite(ext) & (ext > CONTACT_NMM)
+    runs = [(a, b) for a, b in _runs(contact) if b - a >= MIN_CONTACT_RUN_CYCLES]
+    why = ""
+    if link is None or not link.identified:
+        why = "needs the flexion link inertia, which these logs do not identify"
+    elif not runs:
+        why = f"no contact held for {MIN_CONTACT_RUN_CYCLES} cycles in the log"
+    if why:
+        _plate_not_separated(ident, keys, series, stiffness, method, why)
+        return
+    assert link is not None
+    jl, dt, settle = link.value, pp.dt, CONTACT_SETTLE_CYCLES
+
+    def residuals(log_theta: F64) -> F64:
+        out = []
+        for a, b in runs:
+            model = _contact_model(np.exp(log_theta), pp.joint_deg[a:b, 1], jl, dt, rho)
+            r = (ext[a:b] - model)[settle:]
+            out.append(r - r.mean())
+        return np.concatenate(out)
+
+    # From the plant file's split (a zero damping at a floor, for the logarithm), and swapped.
+    x0 = np.log(np.maximum(np.asarray(start), 1e-3))
+    starts = (x0, x0[[2, 3, 0, 1]])
+    fits = [least_squares(residuals, x, max_nfev=CONTACT_MAX_EVALUATIONS) for x in starts]
+    best, other = sorted(fits, key=lambda f: float(f.cost))
+    r = best.fun
+    n, k = r.size, best.x.size + len(runs)
+    s2 = float(r @ r) / max(n - k, 1)
+    n_eff = n / _inflation(r)
+    cov = np.linalg.pinv(best.jac.T @ best.jac) * s2 * _inflation(r)
+    theta = np.exp(best.x)
+    sd = theta * np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    # The swapped split's extra residual, as an F statistic on the effective samples.
+    f_swap = (float(other.cost) / float(best.cost) - 1.0) * (n_eff - k)
+    swap_rejected = f_swap > float(f_dist.ppf(0.99, 1, max(n_eff - k, 1.0)))
+    kt, dtr, ke, de = (float(v) for v in theta)
+    for name, i in (("kt", 0), ("ke", 2), ("de", 3)):
+        key, unit = keys[name]
+        est = _est(key, float(theta[i]), float(sd[i]), unit, method)
+        if est.identified and not swap_rejected:
+            est.identified = False
+            est.why = (
+                f"the swapped split (transmission as plate) fits almost as well (F = {f_swap:.3g}"
+                "): the contact's frequency response does not show which spring is which"
+            )
+        _replace(ident, est)
+    # The series pair's low-frequency damping, for the notes and a ground-truth check.
+    d_s = (dtr * ke**2 + de * kt**2) / (kt + ke) ** 2
+    grad = np.array(
+        [
+            (2 * de * kt * ke / (kt + ke) ** 2 - 2 * d_s * kt / (kt + ke)),
+            dtr * ke**2 / (kt + ke) ** 2,
+            (2 * dtr * ke * kt / (kt + ke) ** 2 - 2 * d_s * ke / (kt + ke)),
+            de * kt**2 / (kt + ke) ** 2,
+        ]
+    )  # d D_s / d log(theta)
+    sd_s = math.sqrt(max(float(grad @ cov @ grad), 0.0))
+    ident.series["damping"] = _est(
+        "plate.series_damping_nmm_s_per_deg", d_s, sd_s, keys["de"][1], method
+    )
     ident.notes.append(
-        f"series damping of transmission and plate in contact: {damping:.3g} N·mm·s/deg "
-        f"(95 % {est.ci_low:.3g} .. {est.ci_high:.3g}); penetration rate up to {peak:.3g} deg/s"
+        f"contact dynamics ({n} cycles in {len(runs)} run(s)): transmission {kt:.4g} N·mm/deg, "
+        f"{dtr:.3g} N·mm·s/deg (shown, not written: ±{1.96 * sd[1]:.2g}); plate {ke:.4g} "
+        f"N·mm/deg, {de:.3g} N·mm·s/deg; series damping {d_s:.3g} N·mm·s/deg; the swapped "
+        f"split fits worse by F = {f_swap:.3g}"
     )
-    ident.add(
-        Estimate(
-            key[0],
-            math.nan,
-            math.nan,
-            math.nan,
-            key[1],
-            "contact IV, the penetration rate's term",
-            False,
-            "seen only in series with the transmission's spring-damper (no link-side encoder): "
-            f"series damping {damping:.3g} N·mm·s/deg (95 % {est.ci_low:.3g} .. "
-            f"{est.ci_high:.3g}) from penetration rates up to {peak:.3g} deg/s, where the rate "
-            "term also takes the approach's deceleration and the torque loop's transients "
-            "(+37 % off with an interval excluding the truth in a ground-truth run); exciting "
-            "it needs a torque-mode chirp against the plate, which the scenarios cannot "
-            "command; kept at its default",
+    plate_k = ident.get(keys["ke"][0])
+    if plate_k is None or not plate_k.identified:
+        _derive_plate_stiffness(ident, keys["ke"], series, stiffness)
+    # Per run, the measured torque about its mean against the model's (the fit's offsets).
+    measured = np.concatenate([ext[a + settle : b] - ext[a + settle : b].mean() for a, b in runs])
+    tss = float(measured @ measured)
+    r2 = 1.0 - float(r @ r) / tss if tss > 0 else 0.0
+    ident.fits.append(
+        Fit("contact dynamics (flexion torque)", r2, math.sqrt(s2), n, measured, measured - r)
+    )
+
+
+def _replace(ident: Identification, est: Estimate) -> None:
+    """``est`` in place of an earlier estimate of its key that it identifies better, or added."""
+    for i, e in enumerate(ident.estimates):
+        if e.key == est.key:
+            if est.identified or not e.identified:
+                if e.identified or math.isfinite(e.value):
+                    ident.notes.append(f"{e.key}: {e.method}: {e.value:.4g} {e.unit} ({e.why})")
+                ident.estimates[i] = est
+            return
+    ident.add(est)
+
+
+def _plate_not_separated(
+    ident: Identification,
+    keys: dict[str, tuple[str, str]],
+    series: Estimate,
+    stiffness: float,
+    method: str,
+    why: str,
+) -> None:
+    for name in ("ke", "de"):
+        ident.add(_missing(*keys[name], method, why))
+    _derive_plate_stiffness(ident, keys["ke"], series, stiffness)
+
+
+def _derive_plate_stiffness(
+    ident: Identification, key: tuple[str, str], series: Estimate, stiffness: float
+) -> None:
+    """Without the split, the plant file gets the plate stiffness that gives the measured
+    series stiffness with its transmission stiffness (derived, not identified)."""
+    ks = series.value
+    split = 1.0 / ks - 1.0 / stiffness if ks > 0 else -1.0
+    if series.identified and split > 0:
+        ident.derived.append(
+            Estimate(
+                key[0],
+                1.0 / split,
+                math.nan,
+                math.nan,
+                key[1],
+                f"derived: series stiffness {ks:.4g} N·mm/deg with the transmission's "
+                f"{stiffness:.4g} N·mm/deg",
+                False,
+                "not identified",
+            )
         )
-    )
 
 
 def identify(data: CycleData, defaults: PlantParams | None = None) -> Identification:
@@ -1060,10 +1182,16 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
     offsets = (off1, off2)
     grav = (amp, orient)
     free = pp.valid & ~_contact_mask(pp, offsets, grav)
+    # In contact, only where flexion holds still or moves one way (the ramp into the plate):
+    # the load-dependent friction shows where the press is steady. Flexion going back and forth
+    # in contact (a torque chirp) is the contact dynamics' data: there the actuators stick and
+    # slip through fast reversals that the friction model's sign(w) does not follow (Coulomb
+    # friction 13 % high in a ground truth).
+    pressing = pp.valid & ~free & ~_flexion_reversing(pp.joint_deg, pp.dt)
     # 3. Motor side per actuator.
     for i, name in ((0, "actuator1"), (1, "actuator2")):
         act = defaults.actuator1 if i == 0 else defaults.actuator2
-        fit = _motor_side(pp, i, rho, offsets, act.current_lag_s, free, contact=pp.valid & ~free)
+        fit = _motor_side(pp, i, rho, offsets, act.current_lag_s, free, contact=pressing)
         if fit is None:
             why = (
                 f"{name} never slides above {MIN_SLIDE_DEG_S} deg/s for 500 cycles in free "
@@ -1194,7 +1322,7 @@ def identify(data: CycleData, defaults: PlantParams | None = None) -> Identifica
         if j == 1 and est.identified:
             stiffness = est.value
     # 5. Contact.
-    _contact(pp, rho, offsets, grav, stiffness, ident)
+    _contact(pp, rho, offsets, grav, stiffness, defaults, ident)
     _within_bounds(ident, defaults)
     return ident
 
@@ -1242,6 +1370,19 @@ _MOTOR_KEYS = (
 def _rho_only(pp: _Prepared) -> float:
     scratch = Identification()
     return _sensor_chain(pp, scratch, 0.0)
+
+
+def _flexion_reversing(joint_deg: F64, dt: float) -> B:
+    """Samples where flexion leads the motion (faster than abduction and over
+    ``MIN_SLIDE_DEG_S``) and goes back and forth within ±``REVERSAL_HALF_CYCLES``: its path
+    there is more than 1.25x its net move."""
+    sm, d1, _d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
+    v = np.abs(np.nan_to_num(np.column_stack([_apply(d1, joint_deg[:, j]) for j in (0, 1)])))
+    ps = np.nan_to_num(_apply(sm, joint_deg[:, 1]))
+    h = REVERSAL_HALF_CYCLES
+    path = np.convolve(np.abs(np.diff(ps, prepend=ps[0])), np.ones(2 * h + 1), mode="same")
+    net = np.abs(np.roll(ps, -h) - np.roll(ps, h))
+    return (v[:, 1] > MIN_SLIDE_DEG_S) & (v[:, 1] > v[:, 0]) & (path > 1.25 * net)
 
 
 def _contact_mask(

@@ -61,9 +61,10 @@ IDENTIFICATION = (
 SHOWN = ("actuator1.stribeck_velocity_deg_s", "actuator2.stribeck_velocity_deg_s")
 
 
-#: Moved too, but only their series stiffness is claimed (the bus cannot split it).
+#: Claimed too, from the contact's dynamics (the chirp of the contact scenario); listed apart,
+#: after ``SHOWN``, so that every parameter keeps the factor it had before they were claimed.
 SERIES = ("plate.stiffness_nmm_per_deg", "transmission.flexion_stiffness_nmm_per_deg")
-#: Moved last, so the others keep their factors: the plate's damping, seen only in series too.
+#: Moved last, so the others keep their factors: the plate's damping.
 DAMPING = ("plate.damping_nmm_s_per_deg",)
 #: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
 #: would reach; the contact scenario must find it.
@@ -187,7 +188,7 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     truth = _truth().model_dump()
     defaults = load_scenario(SCEN / "glass_plate_contact.yaml").plant.model_dump()
     ident = identify(read_cycles(truth_logs), load_plant_params(defaults))
-    for key in CLAIMED:
+    for key in (*CLAIMED, *SERIES, *DAMPING):
         group, leaf = key.split(".", 1)
         value, default = truth[group][leaf], defaults[group][leaf]
         assert value != default  # the truth is not the default the estimate could fall back on
@@ -207,26 +208,30 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
             assert abs(est.value - truth[group][leaf]) <= 0.1 * truth[group][leaf], est
         else:
             assert "steady sliding" in est.why, est
-    # the transmission stiffness is shown but never written: the bus pins it down only weakly
-    k = ident.get("transmission.flexion_stiffness_nmm_per_deg")
+    # abduction's transmission stiffness is shown but never written: in free space the bus pins
+    # it down only weakly, and only flexion presses on the plate
+    k = ident.get("transmission.abduction_stiffness_nmm_per_deg")
     assert k is not None and not k.identified and "link-side encoder" in k.why
-    # the plate's stiffness is seen only in series with the transmission: derived, and the
-    # series stiffness it gives with the plant file's transmission is the truth's
+    # the plate and flexion's transmission, apart, are what the plant file gets; the series
+    # stiffness and damping they give are the truth's too
     mapping = ident.plant_mapping()
     ke, kt = (
         truth["plate"]["stiffness_nmm_per_deg"],
         truth["transmission"]["flexion_stiffness_nmm_per_deg"],
     )
-    kt_file = defaults["transmission"]["flexion_stiffness_nmm_per_deg"]
+    plate_k = ident.get(SERIES[0])
+    assert plate_k is not None  # written as identified, not derived from the series value
+    assert mapping["plate"]["stiffness_nmm_per_deg"] == pytest.approx(plate_k.value, rel=1e-5)
     series_true = 1.0 / (1.0 / ke + 1.0 / kt)
-    series = 1.0 / (1.0 / mapping["plate"]["stiffness_nmm_per_deg"] + 1.0 / kt_file)
+    series = ident.series["stiffness"].value
     assert abs(series - series_true) <= 0.1 * series_true, (series, series_true)
-    # so is its damping: shown with the series value, never written (the contact scenario has
-    # no excitation that separates it from the approach's and the torque loop's transients)
-    plate_damping = ident.get("plate.damping_nmm_s_per_deg")
-    assert plate_damping is not None and not plate_damping.identified
-    assert "series damping" in plate_damping.why and not ident.series["damping"].identified
-    assert "damping_nmm_s_per_deg" not in mapping["plate"]
+    de, dt = truth["plate"]["damping_nmm_s_per_deg"], truth["transmission"]["damping_nmm_s_per_deg"]
+    damping_true = (dt * ke**2 + de * kt**2) / (kt + ke) ** 2
+    damping = ident.series["damping"]
+    assert damping.identified and abs(damping.value - damping_true) <= 0.1 * damping_true
+    plate_d = ident.get(DAMPING[0])
+    assert plate_d is not None
+    assert mapping["plate"]["damping_nmm_s_per_deg"] == pytest.approx(plate_d.value, rel=1e-5)
     for a in ("actuator1", "actuator2"):
         assert mapping[a]["static_friction_nmm"] >= mapping[a]["coulomb_friction_nmm"]
     load_plant_params(mapping)
@@ -245,6 +250,16 @@ def test_the_identification_scenarios_stay_gentle_on_a_moved_plant(truth_logs: l
             assert lo + 2.0 < joint[:, j].min() and joint[:, j].max() < hi - 2.0, (name, j)
         assert np.abs(data.command_nmm).max() < 0.5 * sc.host.torque_limit_nmm, name
         assert np.abs(data.joint_torque_nmm).max() < 0.5 * sc.plant.sensors.torque_range_nmm, name
+        if sc.controller.contact.then:
+            # the torque chirp never lets go of the plate: from halfway up the ramp to the end,
+            # flexion's external torque (gravity, at most 45 N·mm, taken off) never spends the
+            # controller's release_cycles below the release level, not even on average
+            contact = sc.controller.contact
+            ext = data.joint_torque_nmm[:, 1] - 45.0
+            first = int(np.argmax(ext > 0.5 * contact.target_nmm))
+            n = contact.release_cycles
+            held = np.convolve(ext[first:], np.ones(n) / n, mode="valid")
+            assert first > 0 and held.min() > contact.release_threshold_nmm, (name, held.min())
 
 
 @pytest.mark.slow
