@@ -38,7 +38,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
 
-from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, param
+from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, form_tag, param
 
 DoFName = Literal["abduction", "flexion"]
 
@@ -145,17 +145,15 @@ class TorqueChirp(Declared):
     duration_s: float = _PROFILE_DURATION
 
 
+_TORQUE_FORMS = (
+    ("sine", "sine_amplitude_nmm", TorqueSine),
+    ("chirp", "chirp_amplitude_nmm", TorqueChirp),
+    ("step", None, TorqueStep),
+)
+
+
 def _torque_segment_tag(value: Any) -> str | None:
-    if isinstance(value, dict):
-        if "sine_amplitude_nmm" in value:
-            return "sine"
-        if "chirp_amplitude_nmm" in value:
-            return "chirp"
-        return "step"
-    for tag, cls in (("step", TorqueStep), ("sine", TorqueSine), ("chirp", TorqueChirp)):
-        if isinstance(value, cls):
-            return tag
-    return None
+    return form_tag(value, _TORQUE_FORMS)
 
 
 TorqueSegment = Annotated[

@@ -59,6 +59,17 @@ def param(
     )
 
 
+def form_tag(value: Any, forms: tuple[tuple[str, str | None, type[BaseModel]], ...]) -> str | None:
+    """The tag of one member of a tagged union of declared forms ``(tag, marker key, model)``.
+
+    A mapping is told by the first form whose marker key it has (``None`` matches any
+    mapping, so it goes last); a built model by its class.
+    """
+    if isinstance(value, dict):
+        return next((tag for tag, key, _ in forms if key is None or key in value), None)
+    return next((tag for tag, _, model in forms if isinstance(value, model)), None)
+
+
 def _model_of(ann: Any) -> type[BaseModel] | None:
     """The declared model behind ``Model`` or ``Model | None``, else None."""
     if isinstance(ann, type) and issubclass(ann, BaseModel):

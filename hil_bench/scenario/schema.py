@@ -30,7 +30,7 @@ from pydantic import (
 from firmware_emulator.dsp import DspConfig
 from firmware_emulator.params import PlantParams
 from hil_bench.control.params import TORQUE_SEGMENT_TAGS, ControllerParams, KeyedProblems
-from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, param
+from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, form_tag, param
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 from hil_bench.core.yamlsource import (
     KeyPath,
@@ -142,21 +142,16 @@ class Sine(Declared):
     duration_s: float | None = _SEGMENT_DURATION
 
 
+_SEGMENT_FORMS = (
+    ("hold", "hold_deg", Hold),
+    ("ramp", "speed_deg_s", Ramp),
+    ("sine", "sine_amplitude_deg", Sine),
+    ("profile", "to_deg", Profile),
+)
+
+
 def _segment_tag(value: Any) -> str | None:
-    if isinstance(value, dict):
-        if "hold_deg" in value:
-            return "hold"
-        if "speed_deg_s" in value:
-            return "ramp"
-        if "sine_amplitude_deg" in value:
-            return "sine"
-        if "to_deg" in value:
-            return "profile"
-        return None
-    for tag, cls in (("hold", Hold), ("ramp", Ramp), ("profile", Profile), ("sine", Sine)):
-        if isinstance(value, cls):
-            return tag
-    return None
+    return form_tag(value, _SEGMENT_FORMS)
 
 
 Segment = Annotated[
