@@ -10,7 +10,7 @@
     python benchmarks/bench_identify.py [--out DIR]
 
 Prints the error of every parameter, the series stiffness and damping of plate and
-transmission (all the bus can see of the plate), and the twin's NRMSE with the true plant
+flexion's transmission, and the twin's NRMSE with the true plant
 (its floor) and with the identified one. Offsets and the gravity orientation are judged
 absolutely (their truth can be near zero): within their 95 % interval.
 """
@@ -37,7 +37,7 @@ from hil_bench.scenario.schema import load_scenario  # noqa: E402
 
 #: Noise-level parameters: 20 % (the issue's bound), the rest 10 %.
 NOISE = {"sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz"}
-#: The plate's stiffness and damping: the bus sees each only in series with the transmission.
+#: The plate's stiffness and damping, for the series pair's truth.
 SERIES_KE, SERIES_DE = "plate.stiffness_nmm_per_deg", "plate.damping_nmm_s_per_deg"
 SCENARIOS = (
     "identification_friction",

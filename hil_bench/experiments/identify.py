@@ -31,11 +31,15 @@ feedback:
   scenario's constant-speed ramps), profiled; written only where the actuator slides
   steadily below its Stribeck velocity, which a strong Stribeck drop under the position
   loop does not allow (stick-slip).
-- *The plate*: its position, and its stiffness and damping only in series with the
-  transmission's (the link angle between the two springs is not on the bus). In
+- *The plate*: its position and the series stiffness of plate and transmission from
+  the ramp and hold (the link angle between the two springs is not on the bus). In
   contact the torque loop closes on the torque sensor, so its noise reaches the
   encoders; this uses instrumental variables (the regressors delayed beyond the
-  noise's correlation time).
+  noise's correlation time). The split, the plate's stiffness and damping apart from
+  flexion's transmission stiffness, comes from the contact's dynamics under a
+  time-varying torque target (the contact scenario's chirp): an output-error fit of
+  the link between the two spring-dampers, driven by the measured motor-side angle,
+  so the sensor noise enters only the output.
 - *The delay*: the integer number of cycles that best aligns commands and
   answers in the friction regression (a grid search).
 
@@ -168,8 +172,8 @@ def _round(x: float) -> float | None:
 #: Identified where the logs allow it and otherwise kept at the default, each with its
 #: reason, without failing the command: the bus shows them weakly or not at all. The
 #: transmission's stiffness shows only through the torque's second derivative (no link-side
-#: encoder); the plate is seen only in series with the transmission; no scenario can
-#: command the torque-mode chirp the plate's damping needs; and an actuator that
+#: encoder); the plate's split from the transmission needs contact under a time-varying
+#: torque target (``contact.then``, the contact scenario's chirp); and an actuator that
 #: stick-slips under the position loop below its Stribeck velocity never shows the knee.
 WHERE_IDENTIFIABLE = frozenset(
     {
@@ -203,8 +207,8 @@ class Identification:
     #: Values written to the plant file only to keep it consistent with what was identified
     #: (e.g. stiction above an identified Coulomb level); each says from what.
     derived: list[Estimate] = field(default_factory=list)
-    #: What the bus shows of the plate only in series with the transmission (not plant keys):
-    #: ``stiffness`` and ``damping``, for the notes and a ground-truth check.
+    #: The plate and flexion's transmission in series (not plant keys): ``stiffness`` from
+    #: the ramp and hold, ``damping`` from the contact's dynamics; for the notes and a check.
     series: dict[str, Estimate] = field(default_factory=dict)
 
     def add(self, est: Estimate) -> None:
@@ -886,8 +890,9 @@ def _contact(
     transmission spring and the plate is not measured. At the slow contact speeds of the
     identification scenario, ``T - g = K_s (p - g / K_t - x_e)`` with
     ``1 / K_s = 1 / K_e + 1 / K_t``: the intercept is the plate position, the slope the two
-    springs in series; a term in the penetration rate takes their series damping
-    (``_series_damping``). Only cycles with abduction still are used (sliding on the plate adds
+    springs in series; a term in the penetration rate takes their damping (not reported: the
+    ramp's rates carry the loop's transients too; ``_contact_dynamics`` separates the pair).
+    Only cycles with abduction still are used (sliding on the plate adds
     tangential dynamics). In contact the torque loop closes on the sensor, so ``p`` carries past
     sensor noise: it is instrumented with its value ``IV_LAG`` cycles back.
     """
