@@ -1056,12 +1056,13 @@ def _contact_dynamics(
         _replace(ident, est)
     # The series pair's low-frequency damping, for the notes and a ground-truth check.
     d_s = (dtr * ke**2 + de * kt**2) / (kt + ke) ** 2
+    total = kt + ke
     grad = np.array(
         [
-            (2 * de * kt * ke / (kt + ke) ** 2 - 2 * d_s * kt / (kt + ke)),
-            dtr * ke**2 / (kt + ke) ** 2,
-            (2 * dtr * ke * kt / (kt + ke) ** 2 - 2 * d_s * ke / (kt + ke)),
-            de * kt**2 / (kt + ke) ** 2,
+            2 * de * kt**2 / total**2 - 2 * d_s * kt / total,
+            dtr * ke**2 / total**2,
+            2 * dtr * ke**2 / total**2 - 2 * d_s * ke / total,
+            de * kt**2 / total**2,
         ]
     )  # d D_s / d log(theta)
     sd_s = math.sqrt(max(float(grad @ cov @ grad), 0.0))
