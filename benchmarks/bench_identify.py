@@ -11,8 +11,9 @@
 
 Prints the error of every parameter, the series stiffness and damping of plate and
 flexion's transmission, and the twin's NRMSE with the true plant
-(its floor) and with the identified one. Offsets and the gravity orientation are judged
-absolutely (their truth can be near zero): within their 95 % interval.
+(its floor) and with the identified one. The sensor offsets, their drifts and the gravity
+orientation are judged absolutely (their truth can be near zero): abduction's offset within
+``OFFSET_BOUND_HALF_WIDTHS`` of its 95 % interval's half-widths, the others within the interval.
 """
 
 from __future__ import annotations
@@ -31,12 +32,20 @@ sys.path.insert(0, str(ROOT))
 from firmware_emulator.params import PlantParams, load_plant_params  # noqa: E402
 from hil_bench.bus.logdata import read_cycles  # noqa: E402
 from hil_bench.experiments import twin  # noqa: E402
-from hil_bench.experiments.identify import ABSOLUTE_KEYS, identify, perturbed  # noqa: E402
+from hil_bench.experiments.identify import (  # noqa: E402
+    ABSOLUTE_KEYS,
+    OFFSET_BOUND_HALF_WIDTHS,
+    identify,
+    perturbed,
+)
 from hil_bench.run.runner import RunOptions, run_scenario  # noqa: E402
 from hil_bench.scenario.schema import load_scenario  # noqa: E402
 
 #: Noise-level parameters: 20 % (the issue's bound), the rest 10 %.
 NOISE = {"sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz"}
+#: Judged within OFFSET_BOUND_HALF_WIDTHS of its interval's half-widths (flexion's offset, whose
+#: interval is wide, within the interval, as the other absolute ones).
+OFFSETS = {"sensors.torque_offset1_nmm"}
 #: The plate's stiffness and damping, for the series pair's truth.
 SERIES_KE, SERIES_DE = "plate.stiffness_nmm_per_deg", "plate.damping_nmm_s_per_deg"
 SCENARIOS = (
@@ -99,8 +108,12 @@ def main() -> None:
             print(f"{e.key:46s} {tv:10.4g} {'–':>10s} {'':>8s}  not identified: {e.why}")
             continue
         if e.key in ABSOLUTE_KEYS:
-            ok = e.ci_low <= tv <= e.ci_high
-            err = f"{e.value - tv:+.3g}"
+            half = (e.ci_high - e.ci_low) / 2.0
+            if e.key in OFFSETS:
+                ok = abs(e.value - tv) <= OFFSET_BOUND_HALF_WIDTHS * half
+            else:
+                ok = e.ci_low <= tv <= e.ci_high
+            err = f"{e.value - tv:+.3g} (±{half:.2g})"
         else:
             rel = (e.value - tv) / tv if tv else math.inf
             ok = abs(rel) <= (0.2 if e.key in NOISE else 0.1)

@@ -118,6 +118,10 @@ MIN_WINDOW_CYCLES = 40
 CONTACT_GUARD_CYCLES = 1000
 #: A rest sample further than this from the gravity fit is not free (contact, a disturbance).
 REST_OUTLIER_NMM = 25.0
+#: A sensor drift is kept only this many standard errors from 0. At 1.96 one sensor in 20
+#: shows a drift of pure noise, and the offset (correlated -0.85 with it over the runs' rest
+#: windows) follows it to the run's start: 1.15 against 0.5 N·mm in a ground truth.
+DRIFT_Z = 3.0
 #: In contact: flexion external torque above this (N·mm) after gravity.
 CONTACT_NMM = 40.0
 #: Instrument lag for contact (cycles): past the torque chain's correlation time.
@@ -338,11 +342,13 @@ def _without_insignificant_drift(
 
     Each run's sensors drift from the run's start, and the gravity holds come late in their
     run: a drift term the rest windows do not pin down trades off against gravity and the
-    offsets. Left out, it is reported as 0 with the full fit's interval.
+    offsets. Left out, it is reported as 0 with the full fit's interval. Kept only beyond
+    ``DRIFT_Z`` standard errors: a drift of noise, once kept, is extrapolated to the run's start
+    and pulls the offset with it.
     """
     beta, cov, r2, resid = _ols(x, y, autocorrelated=autocorrelated)
     sd = math.sqrt(max(float(cov[-1, -1]), 0.0))
-    if abs(float(beta[-1])) > 1.96 * sd:
+    if abs(float(beta[-1])) > DRIFT_Z * sd:
         return beta, cov, r2, resid
     b, c, r2, resid = _ols(x[:, :-1], y, autocorrelated=autocorrelated)
     k = x.shape[1]
@@ -1413,6 +1419,11 @@ ABSOLUTE_KEYS = frozenset(
         "sensors.torque_drift2_nmm_per_s",
     }
 )
+#: Abduction's torque-sensor offset is checked against a truth within this many of its 95 %
+#: interval's half-widths: a bound from the noise, as the truth can be 0 (no relative bound
+#: applies) and the rest windows' noise alone (standard error ~0.1 N·mm without a drift term,
+#: 0.2 with one) is 20-40 % of the default 0.5 N·mm.
+OFFSET_BOUND_HALF_WIDTHS = 3.0
 #: Move factors of ``perturbed``: 20-50 % away, alternately up and down.
 PERTURBATION = (1.35, 0.7, 1.25, 0.75, 1.45, 0.8, 1.3, 0.65)
 

@@ -15,7 +15,13 @@ from hil_bench.bus.logdata import LogDataError, read_cycles
 from hil_bench.cli import main
 from hil_bench.core.transmission import A_INV, JOINT_RANGE_DEG
 from hil_bench.experiments import twin
-from hil_bench.experiments.identify import IdentifyError, identify, perturbed
+from hil_bench.experiments.identify import (
+    OFFSET_BOUND_HALF_WIDTHS,
+    IdentifyError,
+    _without_insignificant_drift,
+    identify,
+    perturbed,
+)
 from hil_bench.output.report import Report
 from hil_bench.run.runner import RunOptions, run_scenario
 from hil_bench.scenario.schema import Scenario, load_scenario
@@ -47,6 +53,17 @@ CLAIMED = (
     "actuator2.static_friction_nmm",
 )
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
+#: Claimed absolutely (their truth can be 0): abduction's offset within
+#: ``OFFSET_BOUND_HALF_WIDTHS`` of its interval's half-widths of the truth; flexion's offset
+#: (its interval is wide: it trades off against gravity's cos and sin over 3-87 deg) and the
+#: drifts within their interval. The truth's drifts are 0; a drift below about 3 standard
+#: errors is reported as 0 (``DRIFT_Z``), so a real one that small is not found.
+OFFSETS = ("sensors.torque_offset1_nmm",)
+WITHIN_INTERVAL = (
+    "sensors.torque_offset2_nmm",
+    "sensors.torque_drift1_nmm_per_s",
+    "sensors.torque_drift2_nmm_per_s",
+)
 
 
 #: The identification scenarios, in the order the README records them.
@@ -177,6 +194,33 @@ def test_a_folder_or_a_missing_file_is_refused(tmp_path: Path) -> None:
 # -- identification -----------------------------------------------------------------------
 
 
+def _rest_noise(seed: int, drift_nmm_per_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rest readings as the emulator makes them: offset 0.5, drift, white noise low-passed at
+    35 Hz (AR(1), rho 0.80, 4.5 N·mm), in 300-cycle windows every 1.4 s over 23 s."""
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([np.arange(300) * 1e-3 + 1.4 * k for k in range(17)])
+    raw = rng.standard_normal(t.size) * 13.75
+    y = np.empty_like(raw)
+    acc = 0.0
+    for i, r in enumerate(raw):
+        acc += 0.197 * (r - acc)
+        y[i] = acc
+    return np.column_stack([np.ones(t.size), t]), 0.5 + drift_nmm_per_s * t + y
+
+
+def test_a_drift_of_noise_is_not_kept_and_a_real_one_is() -> None:
+    # At 1.96 standard errors one sensor in 20 kept a drift of pure noise, and the offset
+    # followed it to the run's start (1.15 against 0.5 N·mm in the benchmark's truth).
+    kept = 0
+    for seed in range(200):
+        x, y = _rest_noise(seed, 0.0)
+        kept += _without_insignificant_drift(x, y, autocorrelated=True)[0][1] != 0.0
+    assert kept <= 2, kept
+    x, y = _rest_noise(0, 0.2)
+    beta = _without_insignificant_drift(x, y, autocorrelated=True)[0]
+    assert abs(beta[1] - 0.2) < 0.1, beta
+
+
 def test_a_short_log_is_refused(tmp_path: Path) -> None:
     log, _ = _record("glass_plate_contact", tmp_path, duration_s=1.0)
     with pytest.raises(IdentifyError, match="at least 2000"):
@@ -196,6 +240,17 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
         assert est is not None and est.identified, est
         bound = 0.2 if key in NOISE_LEVEL else 0.1
         assert abs(est.value - value) <= bound * abs(value), (key, est.value, value)
+    for key in OFFSETS:
+        group, leaf = key.split(".", 1)
+        est = ident.get(key)
+        assert est is not None and est.identified, est
+        half = (est.ci_high - est.ci_low) / 2.0
+        assert abs(est.value - truth[group][leaf]) <= OFFSET_BOUND_HALF_WIDTHS * half, est
+    for key in WITHIN_INTERVAL:
+        group, leaf = key.split(".", 1)
+        est = ident.get(key)
+        assert est is not None and est.identified, est
+        assert est.ci_low <= truth[group][leaf] <= est.ci_high, est
     # every identified value, claimed or not, carries a finite interval around it
     for e in ident.identified():
         assert e.ci_low <= e.value <= e.ci_high
