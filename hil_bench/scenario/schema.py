@@ -29,8 +29,8 @@ from pydantic import (
 
 from firmware_emulator.dsp import DspConfig
 from firmware_emulator.params import PlantParams
-from hil_bench.control.params import ControllerParams
-from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, param
+from hil_bench.control.params import TORQUE_SEGMENT_TAGS, ControllerParams, KeyedProblems
+from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, form_tag, param
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 from hil_bench.core.yamlsource import (
     KeyPath,
@@ -142,21 +142,16 @@ class Sine(Declared):
     duration_s: float | None = _SEGMENT_DURATION
 
 
+_SEGMENT_FORMS = (
+    ("hold", "hold_deg", Hold),
+    ("ramp", "speed_deg_s", Ramp),
+    ("sine", "sine_amplitude_deg", Sine),
+    ("profile", "to_deg", Profile),
+)
+
+
 def _segment_tag(value: Any) -> str | None:
-    if isinstance(value, dict):
-        if "hold_deg" in value:
-            return "hold"
-        if "speed_deg_s" in value:
-            return "ramp"
-        if "sine_amplitude_deg" in value:
-            return "sine"
-        if "to_deg" in value:
-            return "profile"
-        return None
-    for tag, cls in (("hold", Hold), ("ramp", Ramp), ("profile", Profile), ("sine", Sine)):
-        if isinstance(value, cls):
-            return tag
-    return None
+    return form_tag(value, _SEGMENT_FORMS)
 
 
 Segment = Annotated[
@@ -473,10 +468,8 @@ class Scenario(Declared):
         return self
 
 
-class _CrossCheckError(ValueError):
-    def __init__(self, problems: list[tuple[KeyPath, str]]) -> None:
-        super().__init__("; ".join(m for _, m in problems))
-        self.problems = problems
+class _CrossCheckError(KeyedProblems):
+    """The scenario's cross-checks, with key paths from the document's top."""
 
 
 def _initial_of(plant: PlantParams, joint: str) -> float | None:
@@ -658,7 +651,10 @@ def _format_loc(loc: tuple[Any, ...]) -> KeyPath:
     return tuple(
         p
         for p in loc
-        if not (isinstance(p, str) and (p in SEGMENT_TAGS or p in FAULT_KINDS or "[" in p))
+        if not (
+            isinstance(p, str)
+            and (p in SEGMENT_TAGS or p in TORQUE_SEGMENT_TAGS or p in FAULT_KINDS or "[" in p)
+        )
     )
 
 
@@ -666,11 +662,11 @@ def _errors(exc: ValidationError, located: Located, overridden: dict[str, str]) 
     lines: list[str] = []
     for err in exc.errors():
         ctx_err = err.get("ctx", {}).get("error")
-        if isinstance(ctx_err, _CrossCheckError):
-            for path, msg in ctx_err.problems:
-                lines.append(_line(located, path, msg, overridden))
-            continue
         path = _format_loc(tuple(err["loc"]))
+        if isinstance(ctx_err, KeyedProblems):
+            for sub, msg in ctx_err.problems:
+                lines.append(_line(located, (*path, *sub), msg, overridden))
+            continue
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             from hil_bench.scenario.keys import did_you_mean  # keys reads this schema

@@ -15,7 +15,13 @@ from hil_bench.bus.logdata import LogDataError, read_cycles
 from hil_bench.cli import main
 from hil_bench.core.transmission import A_INV, JOINT_RANGE_DEG
 from hil_bench.experiments import twin
-from hil_bench.experiments.identify import IdentifyError, identify, perturbed
+from hil_bench.experiments.identify import (
+    OFFSET_BOUND_HALF_WIDTHS,
+    IdentifyError,
+    _without_insignificant_drift,
+    identify,
+    perturbed,
+)
 from hil_bench.output.report import Report
 from hil_bench.run.runner import RunOptions, run_scenario
 from hil_bench.scenario.schema import Scenario, load_scenario
@@ -47,6 +53,17 @@ CLAIMED = (
     "actuator2.static_friction_nmm",
 )
 NOISE_LEVEL = ("sensors.torque_noise_sigma_nmm", "sensors.torque_cutoff_hz")
+#: Claimed absolutely (their truth can be 0): abduction's offset within
+#: ``OFFSET_BOUND_HALF_WIDTHS`` of its interval's half-widths of the truth; flexion's offset
+#: (its interval is wide: it trades off against gravity's cos and sin over 3-87 deg) and the
+#: drifts within their interval. The truth's drifts are 0; a drift below about 3 standard
+#: errors is reported as 0 (``DRIFT_Z``), so a real one that small is not found.
+OFFSETS = ("sensors.torque_offset1_nmm",)
+WITHIN_INTERVAL = (
+    "sensors.torque_offset2_nmm",
+    "sensors.torque_drift1_nmm_per_s",
+    "sensors.torque_drift2_nmm_per_s",
+)
 
 
 #: The identification scenarios, in the order the README records them.
@@ -61,9 +78,10 @@ IDENTIFICATION = (
 SHOWN = ("actuator1.stribeck_velocity_deg_s", "actuator2.stribeck_velocity_deg_s")
 
 
-#: Moved too, but only their series stiffness is claimed (the bus cannot split it).
+#: Claimed too, from the contact's dynamics (the chirp of the contact scenario); listed apart,
+#: after ``SHOWN``, so that every parameter keeps the factor it had before they were claimed.
 SERIES = ("plate.stiffness_nmm_per_deg", "transmission.flexion_stiffness_nmm_per_deg")
-#: Moved last, so the others keep their factors: the plate's damping, seen only in series too.
+#: Moved last, so the others keep their factors: the plate's damping.
 DAMPING = ("plate.damping_nmm_s_per_deg",)
 #: Where the truth puts the plate: farther than a fixed-length approach to the default (26 deg)
 #: would reach; the contact scenario must find it.
@@ -176,6 +194,33 @@ def test_a_folder_or_a_missing_file_is_refused(tmp_path: Path) -> None:
 # -- identification -----------------------------------------------------------------------
 
 
+def _rest_noise(seed: int, drift_nmm_per_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rest readings as the emulator makes them: offset 0.5, drift, white noise low-passed at
+    35 Hz (AR(1), rho 0.80, 4.5 N·mm), in 300-cycle windows every 1.4 s over 23 s."""
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([np.arange(300) * 1e-3 + 1.4 * k for k in range(17)])
+    raw = rng.standard_normal(t.size) * 13.75
+    y = np.empty_like(raw)
+    acc = 0.0
+    for i, r in enumerate(raw):
+        acc += 0.197 * (r - acc)
+        y[i] = acc
+    return np.column_stack([np.ones(t.size), t]), 0.5 + drift_nmm_per_s * t + y
+
+
+def test_a_drift_of_noise_is_not_kept_and_a_real_one_is() -> None:
+    # At 1.96 standard errors one sensor in 20 kept a drift of pure noise, and the offset
+    # followed it to the run's start (1.15 against 0.5 N·mm in the benchmark's truth).
+    kept = 0
+    for seed in range(200):
+        x, y = _rest_noise(seed, 0.0)
+        kept += _without_insignificant_drift(x, y, autocorrelated=True)[0][1] != 0.0
+    assert kept <= 2, kept
+    x, y = _rest_noise(0, 0.2)
+    beta = _without_insignificant_drift(x, y, autocorrelated=True)[0]
+    assert abs(beta[1] - 0.2) < 0.1, beta
+
+
 def test_a_short_log_is_refused(tmp_path: Path) -> None:
     log, _ = _record("glass_plate_contact", tmp_path, duration_s=1.0)
     with pytest.raises(IdentifyError, match="at least 2000"):
@@ -187,7 +232,7 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
     truth = _truth().model_dump()
     defaults = load_scenario(SCEN / "glass_plate_contact.yaml").plant.model_dump()
     ident = identify(read_cycles(truth_logs), load_plant_params(defaults))
-    for key in CLAIMED:
+    for key in (*CLAIMED, *SERIES, *DAMPING):
         group, leaf = key.split(".", 1)
         value, default = truth[group][leaf], defaults[group][leaf]
         assert value != default  # the truth is not the default the estimate could fall back on
@@ -195,6 +240,17 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
         assert est is not None and est.identified, est
         bound = 0.2 if key in NOISE_LEVEL else 0.1
         assert abs(est.value - value) <= bound * abs(value), (key, est.value, value)
+    for key in OFFSETS:
+        group, leaf = key.split(".", 1)
+        est = ident.get(key)
+        assert est is not None and est.identified, est
+        half = (est.ci_high - est.ci_low) / 2.0
+        assert abs(est.value - truth[group][leaf]) <= OFFSET_BOUND_HALF_WIDTHS * half, est
+    for key in WITHIN_INTERVAL:
+        group, leaf = key.split(".", 1)
+        est = ident.get(key)
+        assert est is not None and est.identified, est
+        assert est.ci_low <= truth[group][leaf] <= est.ci_high, est
     # every identified value, claimed or not, carries a finite interval around it
     for e in ident.identified():
         assert e.ci_low <= e.value <= e.ci_high
@@ -207,26 +263,30 @@ def test_identified_parameters_are_near_the_truth(truth_logs: list[Path]) -> Non
             assert abs(est.value - truth[group][leaf]) <= 0.1 * truth[group][leaf], est
         else:
             assert "steady sliding" in est.why, est
-    # the transmission stiffness is shown but never written: the bus pins it down only weakly
-    k = ident.get("transmission.flexion_stiffness_nmm_per_deg")
+    # abduction's transmission stiffness is shown but never written: in free space the bus pins
+    # it down only weakly, and only flexion presses on the plate
+    k = ident.get("transmission.abduction_stiffness_nmm_per_deg")
     assert k is not None and not k.identified and "link-side encoder" in k.why
-    # the plate's stiffness is seen only in series with the transmission: derived, and the
-    # series stiffness it gives with the plant file's transmission is the truth's
+    # the plate and flexion's transmission, apart, are what the plant file gets; the series
+    # stiffness and damping they give are the truth's too
     mapping = ident.plant_mapping()
     ke, kt = (
         truth["plate"]["stiffness_nmm_per_deg"],
         truth["transmission"]["flexion_stiffness_nmm_per_deg"],
     )
-    kt_file = defaults["transmission"]["flexion_stiffness_nmm_per_deg"]
+    plate_k = ident.get(SERIES[0])
+    assert plate_k is not None  # written as identified, not derived from the series value
+    assert mapping["plate"]["stiffness_nmm_per_deg"] == pytest.approx(plate_k.value, rel=1e-5)
     series_true = 1.0 / (1.0 / ke + 1.0 / kt)
-    series = 1.0 / (1.0 / mapping["plate"]["stiffness_nmm_per_deg"] + 1.0 / kt_file)
+    series = ident.series["stiffness"].value
     assert abs(series - series_true) <= 0.1 * series_true, (series, series_true)
-    # so is its damping: shown with the series value, never written (the contact scenario has
-    # no excitation that separates it from the approach's and the torque loop's transients)
-    plate_damping = ident.get("plate.damping_nmm_s_per_deg")
-    assert plate_damping is not None and not plate_damping.identified
-    assert "series damping" in plate_damping.why and not ident.series["damping"].identified
-    assert "damping_nmm_s_per_deg" not in mapping["plate"]
+    de, dt = truth["plate"]["damping_nmm_s_per_deg"], truth["transmission"]["damping_nmm_s_per_deg"]
+    damping_true = (dt * ke**2 + de * kt**2) / (kt + ke) ** 2
+    damping = ident.series["damping"]
+    assert damping.identified and abs(damping.value - damping_true) <= 0.1 * damping_true
+    plate_d = ident.get(DAMPING[0])
+    assert plate_d is not None
+    assert mapping["plate"]["damping_nmm_s_per_deg"] == pytest.approx(plate_d.value, rel=1e-5)
     for a in ("actuator1", "actuator2"):
         assert mapping[a]["static_friction_nmm"] >= mapping[a]["coulomb_friction_nmm"]
     load_plant_params(mapping)
@@ -245,6 +305,16 @@ def test_the_identification_scenarios_stay_gentle_on_a_moved_plant(truth_logs: l
             assert lo + 2.0 < joint[:, j].min() and joint[:, j].max() < hi - 2.0, (name, j)
         assert np.abs(data.command_nmm).max() < 0.5 * sc.host.torque_limit_nmm, name
         assert np.abs(data.joint_torque_nmm).max() < 0.5 * sc.plant.sensors.torque_range_nmm, name
+        if sc.controller.contact.then:
+            # the torque chirp never lets go of the plate: from halfway up the ramp to the end,
+            # flexion's external torque (gravity, at most 45 N·mm, taken off) never spends the
+            # controller's release_cycles below the release level, not even on average
+            contact = sc.controller.contact
+            ext = data.joint_torque_nmm[:, 1] - 45.0
+            first = int(np.argmax(ext > 0.5 * contact.target_nmm))
+            n = contact.release_cycles
+            held = np.convolve(ext[first:], np.ones(n) / n, mode="valid")
+            assert first > 0 and held.min() > contact.release_threshold_nmm, (name, held.min())
 
 
 @pytest.mark.slow
