@@ -621,7 +621,13 @@ def _motor_side(
     contact: B | None = None,
     instrument: bool = True,
 ) -> _MotorFit | None:
-    """Actuator ``i``: ``tau_a = g·lag(u) - J·a - Fc·s - dS·s·e(w) - Fv·w - cL·|tau_a|·s``."""
+    """Actuator ``i``: ``tau_a = g·lag(u) - J·a - Fc·s - dS·s·e(w) - Fv·w - cL·|tau_a|·s``.
+
+    Instrumental variables (with ``instrument``): ``s·|tau_a|`` by ``s`` times ``|tau_a|``
+    ``LOAD_IV_LAG`` cycles back, and in contact the command by its own lagged value. The lag
+    is past the noise's correlation, so neither the reading's noise nor the loop's feedback
+    of it reaches the instruments; the sign comes from the encoder, which has no such noise.
+    """
     dt = pp.dt
     sm, d1, d2 = _sg_kernels(SG_HALF, SG_ORDER, dt)
     th = pp.theta_a[:, i]
@@ -650,12 +656,17 @@ def _motor_side(
         x = xa[use]
         y = tau[use]
         # The load regressor is a smoothed torque reading, so it carries the sensor's noise
-        # (errors in variables, a bias towards zero); in contact the torque loop also puts
-        # that noise into the command. Both are instrumented with their values LOAD_IV_LAG
-        # cycles back, beyond the smoothing window and the chain's correlation time.
+        # (errors in variables); in contact the torque loop also puts that noise into the
+        # command. Both are instrumented (IV): the command with its value LOAD_IV_LAG cycles
+        # back, the load with today's sliding sign times the load's size LOAD_IV_LAG cycles
+        # back, beyond the smoothing window and the chain's correlation time, so neither
+        # instrument holds the noise of this row or, through the loop, its command. The sign
+        # stays today's (the encoder has no torque noise): a lagged sign puts a weight of the
+        # wrong sign on the rows just after each reversal, where the friction model fits least,
+        # and took actuator 1's coefficient 10 % low in a ground truth (OLS: +2 %).
         za = xa.copy()
         lagged = np.roll(xa, LOAD_IV_LAG, axis=0)
-        za[:, 5] = lagged[:, 5]
+        za[:, 5] = _lowpass(np.nan_to_num(-s * np.roll(load, LOAD_IV_LAG)), rho)
         if contact is not None:
             c_rows = contact & ~free
             za[c_rows, 0] = lagged[c_rows, 0]

@@ -475,3 +475,39 @@ def test_twin_command_writes_its_report_and_a_two_root_recording(
     }
     assert any(p.startswith("/recorded/") for p in paths)
     assert any(p.startswith("/twin/") for p in paths)
+
+
+#: The keys ``benchmarks/bench_identify.py`` moves (what ``identify`` estimates, in its order),
+#: so ``perturbed`` gives the benchmark's truth: every parameter 20-50 % off, the delay 3.
+BENCH_KEYS = (
+    "sensors.delay_cycles", "sensors.torque_cutoff_hz", "sensors.torque_noise_sigma_nmm",
+    "sensors.torque_offset1_nmm", "sensors.torque_drift1_nmm_per_s", "gravity.amplitude_nmm",
+    "gravity.orientation_deg", "sensors.torque_offset2_nmm", "sensors.torque_drift2_nmm_per_s",
+    "actuator1.torque_gain", "actuator1.rotor_inertia_nmm_s2_per_deg",
+    "actuator1.coulomb_friction_nmm", "actuator1.static_friction_nmm",
+    "actuator1.viscous_nmm_per_deg_s", "actuator1.load_friction_coeff",
+    "actuator1.stribeck_velocity_deg_s", "actuator2.torque_gain",
+    "actuator2.rotor_inertia_nmm_s2_per_deg", "actuator2.coulomb_friction_nmm",
+    "actuator2.static_friction_nmm", "actuator2.viscous_nmm_per_deg_s",
+    "actuator2.load_friction_coeff", "actuator2.stribeck_velocity_deg_s",
+    "joint.abduction_link_inertia_nmm_s2_per_deg", "transmission.abduction_stiffness_nmm_per_deg",
+    "joint.flexion_link_inertia_nmm_s2_per_deg", "transmission.flexion_stiffness_nmm_per_deg",
+    "plate.flexion_deg", "plate.stiffness_nmm_per_deg", "plate.damping_nmm_s_per_deg",
+)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_load_friction_is_not_biased_by_its_instrument(tmp_path: Path) -> None:
+    """In the benchmark's truth the lagged sign in the load's instrument took actuator 1's
+    load-dependent friction 10 % low (OLS on the same rows: +2 %); both within 7 % now."""
+    base = load_scenario(SCEN / "glass_plate_contact.yaml").plant
+    truth = perturbed(base, list(BENCH_KEYS))
+    ident = identify(
+        read_cycles([_record(n, tmp_path / n, truth)[0] for n in IDENTIFICATION]), base
+    )
+    got = {e.key: e for e in ident.estimates}
+    for name, act in (("actuator1", truth.actuator1), ("actuator2", truth.actuator2)):
+        est = got[f"{name}.load_friction_coeff"]
+        assert est.identified, est.why
+        rel = est.value / act.load_friction_coeff - 1.0
+        assert abs(rel) <= 0.07, f"{name}: {est.value:.4g} against {act.load_friction_coeff}"
