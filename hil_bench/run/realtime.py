@@ -81,9 +81,11 @@ class OsApi(Protocol):
 
     def munlockall(self) -> None: ...
 
-    def get_rttime(self) -> tuple[int, int]: ...
+    def get_rttime(self, pid: int = 0) -> tuple[int, int]:
+        """RLIMIT_RTTIME of process ``pid`` (0: this one)."""
+        ...
 
-    def set_rttime(self, limits: tuple[int, int]) -> None: ...
+    def set_rttime(self, limits: tuple[int, int], pid: int = 0) -> None: ...
 
     def on_sigxcpu(self, handler: Callable[[], None]) -> Callable[[], None] | None:
         """Install ``handler`` for SIGXCPU; return an undo, or None where it cannot be."""
@@ -121,11 +123,11 @@ class LinuxOs:
     def munlockall(self) -> None:
         self._c().munlockall()
 
-    def get_rttime(self) -> tuple[int, int]:
-        return resource.getrlimit(_RLIMIT_RTTIME)
+    def get_rttime(self, pid: int = 0) -> tuple[int, int]:
+        return resource.prlimit(pid, _RLIMIT_RTTIME)
 
-    def set_rttime(self, limits: tuple[int, int]) -> None:
-        resource.setrlimit(_RLIMIT_RTTIME, limits)
+    def set_rttime(self, limits: tuple[int, int], pid: int = 0) -> None:
+        resource.prlimit(pid, _RLIMIT_RTTIME, limits)
 
     def on_sigxcpu(self, handler: Callable[[], None]) -> Callable[[], None] | None:
         if threading.current_thread() is not threading.main_thread():
@@ -187,6 +189,11 @@ class _Applying:
     granted: Granted
     undo: list[Callable[[], None]] = field(default_factory=list)  # all of it, at the end
     demote: list[Callable[[], None]] = field(default_factory=list)  # the policy, on SIGXCPU
+    warn: Callable[[str], None] = lambda text: None
+
+
+#: The ``realtime_loop``s at work, by ``id`` of what they yielded (``adopt`` finds its own).
+_ACTIVE: dict[int, _Applying] = {}
 
 
 @contextmanager
@@ -209,7 +216,8 @@ def realtime_loop(
     if settings.request == "off":
         yield granted
         return
-    a = _Applying(settings, osapi or LinuxOs(), granted)
+    a = _Applying(settings, osapi or LinuxOs(), granted, warn=warn)
+    _ACTIVE[id(granted)] = a
     try:
         _apply(a)
         if granted.policy is not None:
@@ -221,6 +229,7 @@ def realtime_loop(
             warn(text + " (going on without it)")
         yield granted
     finally:
+        _ACTIVE.pop(id(granted), None)
         for step in reversed(a.undo):  # each one, even if another fails (a thread that ended)
             with suppress(OSError):
                 step()
@@ -301,10 +310,36 @@ def _guard_rttime(a: _Applying) -> None:
     granted.rttime_limit_ms = limit_us / 1000
 
 
-def _companions(a: _Applying, tids: Sequence[int]) -> None:
+def adopt(granted: Granted, pids: Sequence[int]) -> None:
+    """Give child *processes* the loop's policy once they are up (a ``--emulator process``
+    child after its first answer: its interpreter's start-up must not run at SCHED_FIFO),
+    inside the ``realtime_loop`` that yielded ``granted``; undone with it.
+
+    RLIMIT_RTTIME is per process, and a child keeps the unlimited one it inherited: each
+    gets the loop's soft limit first (SIGXCPU then ends a child that spins, and the host
+    stops safely on a dead emulator), or no policy at all."""
+    a = _ACTIVE.get(id(granted))
+    if a is None or granted.policy is None or not pids:
+        return
+    before = len(granted.refused)
+    _companions(a, pids, processes=True)
+    if len(granted.refused) > before:
+        a.warn("real time: " + "; ".join(granted.refused[before:]) + " (going on without it)")
+
+
+def _companions(a: _Applying, tids: Sequence[int], *, processes: bool = False) -> None:
     settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
+    limit_us = int(settings.rttime_limit_ms * 1000)
     for tid in tids:
         try:
+            if processes:
+                old_limits = api.get_rttime(tid)
+                hard = old_limits[1]
+                soft = (
+                    limit_us if hard == resource.RLIM_INFINITY or hard < 0 else min(limit_us, hard)
+                )
+                api.set_rttime((soft, hard), tid)
+                undo.append(partial(api.set_rttime, old_limits, tid))
             old_cpus = api.get_affinity(tid)
             if granted.emulator_cpu is not None:
                 api.set_affinity({granted.emulator_cpu}, tid)
@@ -315,8 +350,9 @@ def _companions(a: _Applying, tids: Sequence[int]) -> None:
             undo.append(restore)
             demote.append(restore)
             granted.companions += 1
-        except OSError as exc:  # e.g. the thread has ended
-            granted.refused.append(f"thread {tid}: {exc.strerror or exc}")
+        except (OSError, ValueError) as exc:  # e.g. the thread has ended
+            what = "process" if processes else "thread"
+            granted.refused.append(f"{what} {tid}: {getattr(exc, 'strerror', None) or exc}")
 
 
 def _gc_restore(was_enabled: bool) -> None:
@@ -332,6 +368,7 @@ __all__ = [
     "RealtimeError",
     "RtRequest",
     "RtSettings",
+    "adopt",
     "child_sched",
     "emulator_cpu",
     "loop_cpu",

@@ -78,6 +78,7 @@ from hil_bench.run.realtime import (
     RealtimeError,
     RtRequest,
     RtSettings,
+    adopt,
     child_sched,
     emulator_cpu,
     loop_cpu,
@@ -401,9 +402,9 @@ class Runner:
         """ENABLE and the loop under the requested OS policy (SCHED_FIFO, mlock, CPU, GC
         off), undone after; ``require`` refused raises ``SetupError`` before ENABLE.
 
-        The emulator's DSP (an in-process thread, or a child process once it is up) gets
-        the same policy: the loop waits for it."""
-        tid = peer.rt_tid if isinstance(peer, (InProcessEmulator, ProcessEmulator)) else None
+        The emulator's DSP gets the same policy, since the loop waits for it: an in-process
+        DSP thread here, a child process once it is up (``_adopt_child``)."""
+        tid = peer.rt_tid if isinstance(peer, InProcessEmulator) else None
         try:
             with realtime_loop(
                 self.rt,
@@ -415,6 +416,14 @@ class Runner:
                 yield
         except RealtimeError as exc:
             raise SetupError(f"{exc} (--rt=require)") from None
+
+    def _adopt_child(self, peer: Peer) -> None:
+        """A ``--emulator process`` child gets the loop's policy only now that its DSP has
+        answered: its interpreter's start-up at SCHED_FIFO held its CPU for up to 726 ms
+        beside a cyclictest there (6.2 ms at normal priority; measured)."""
+        pid = peer.rt_tid if isinstance(peer, ProcessEmulator) else None
+        if pid is not None and self.rt_granted is not None:
+            adopt(self.rt_granted, [pid])
 
     def _start_trace(self, run_dir: Path | None) -> bool:
         opt = self.opt
@@ -480,6 +489,7 @@ class Runner:
                     self._phase("waiting for the DSP")
                     with self._realtime(peer):  # from before ENABLE: --rt=require refuses unmoved
                         enabled_ns = session.bring_up(self._ready)
+                        self._adopt_child(peer)
                         assert self.loop is not None
                         self.pacer = Pacer(
                             self.clock, self.period_ns, enabled_ns + self.period_ns,

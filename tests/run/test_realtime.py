@@ -25,6 +25,7 @@ from hil_bench.run.floor import FloorError, FloorSamples, ReferenceFloor
 from hil_bench.run.realtime import (
     RealtimeError,
     RtSettings,
+    adopt,
     child_sched,
     emulator_cpu,
     plan_cpus,
@@ -51,6 +52,7 @@ class FakeOs:
         self.sigxcpu: Callable[[], None] | None = None
         self.calls: list[str] = []
         self.gone: set[int] = set()  # thread ids that have ended
+        self.child_rttime: dict[int, tuple[int, int]] = {}  # other processes' RLIMIT_RTTIME
 
     def _check(self, name: str, tid: int = 0) -> None:
         self.calls.append(name)
@@ -83,12 +85,15 @@ class FakeOs:
         self._check("munlockall")
         self.locked = False
 
-    def get_rttime(self) -> tuple[int, int]:
-        return self.rttime
+    def get_rttime(self, pid: int = 0) -> tuple[int, int]:
+        return self.rttime if pid == 0 else self.child_rttime.get(pid, (-1, -1))
 
-    def set_rttime(self, limits: tuple[int, int]) -> None:
-        self._check("set_rttime")
-        self.rttime = limits
+    def set_rttime(self, limits: tuple[int, int], pid: int = 0) -> None:
+        self._check("set_rttime", pid)
+        if pid == 0:
+            self.rttime = limits
+        else:
+            self.child_rttime[pid] = limits
 
     def on_sigxcpu(self, handler: Callable[[], None]) -> Callable[[], None] | None:
         self.sigxcpu = handler
@@ -184,6 +189,32 @@ def test_companion_thread_gets_the_policy_on_the_emulator_cpu_and_an_ended_one_i
         assert g.companions == 1
         fake.gone.add(4242)  # the emulator thread ends before the loop does
     assert fake.sched[0] == (OTHER, 0) and fake.cpus[0] == {0, 1} and gc.isenabled()
+
+
+def test_a_child_process_is_adopted_with_its_own_rttime_limit_and_undone_after():
+    """A ``--emulator process`` child gets the policy through ``adopt`` (once it is up),
+    and first the loop's RLIMIT_RTTIME: the limit is per process, and a child's inherited
+    one is unlimited, so a spinning FIFO child would hold its CPU for good."""
+    fake = FakeOs()
+    with realtime_loop(TRY, osapi=fake) as g:
+        assert 555 not in fake.sched  # not at the loop's start: the child is still starting
+        adopt(g, [555])
+        assert fake.sched[555] == (FIFO, 70) and g.companions == 1
+        assert fake.child_rttime[555] == (int(TRY.rttime_limit_ms * 1000), -1)
+        assert fake.sigxcpu is not None
+        fake.sigxcpu()
+        assert fake.sched[555] == (OTHER, 0)  # demoted with the loop
+    assert fake.child_rttime[555] == (-1, -1) and fake.sched[555] == (OTHER, 0)
+
+
+def test_a_child_whose_rttime_limit_cannot_be_set_gets_no_policy():
+    fake = FakeOs()
+    warnings: list[str] = []
+    with realtime_loop(TRY, osapi=fake, warn=warnings.append) as g:
+        fake.gone.add(556)  # ended before it was adopted
+        adopt(g, [556])
+        assert fake.sched.get(556, (OTHER, 0)) == (OTHER, 0) and g.companions == 0
+    assert any("process 556" in w for w in warnings)
 
 
 def test_cpu_plan():
