@@ -45,7 +45,8 @@ class PipeSender:
         self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES, lossless_wait_s: float | None = None
     ) -> None:
         """``lossless_wait_s``: where no deadline is at stake (lock-step), a full backlog
-        makes ``send`` wait for the writer, up to this long, instead of dropping."""
+        makes ``send`` wait for the writer, up to this long, instead of dropping; once a
+        wait has timed out, the sender drops (counted) like a real-time one."""
         self.fd = fd
         self.backlog_bytes = backlog_bytes
         self.lossless_wait_s = lossless_wait_s
@@ -68,6 +69,8 @@ class PipeSender:
         if full and bounded and self.lossless_wait_s is not None and not self.broken:
             self.waits += 1
             full = not self._wait_for_room(size, self.lossless_wait_s)
+            if full:  # a writer alive but stuck: wait once, never again (the loop must go on)
+                self.lossless_wait_s = None
         if self.broken or (full and bounded):
             self.dropped += 1
             return False

@@ -153,3 +153,15 @@ def test_a_writer_that_never_answers_is_killed_at_close_and_reported() -> None:
     assert "the stuck writer did not finish" in str(error)
     assert not writer.proc.is_alive()
     assert writer.proc.exitcode == -signal.SIGKILL
+
+
+def test_a_lossless_sender_waits_for_a_stuck_writer_once_then_drops(pipe):
+    """Review: each send that found the backlog full waited the whole timeout again (60 s
+    in lock-step), so a writer alive but stuck stalled the loop a minute per batch, with
+    the motors enabled. After one timed-out wait the sender drops, counted."""
+    r, w = pipe
+    sender = PipeSender(w, backlog_bytes=20_000, lossless_wait_s=0.1)
+    accepted = [k for k in range(3000) if sender.send(_item(k))]  # nobody reads
+    assert sender.waits == 1
+    assert sender.dropped > 0 and sender.dropped + len(accepted) == 3000
+    assert [k for k, _ in _collect(r, sender)] == accepted
