@@ -27,7 +27,10 @@ def switch_metrics(
     target_nmm: float,
     band_pct: float,
     torque_dof: str,
+    profiled: bool = False,
 ) -> SwitchSummary:
+    """``profiled``: the desired torque follows a profile after its ramp, so overshoot and
+    settling, defined against a constant target, are not measured (None)."""
     switches = [(k, e) for k, e in events if e.kind == "switch" and e.to_mode == "torque"]
     losses = [(k, e) for k, e in events if e.kind == "contact_loss"]
     summary = SwitchSummary(
@@ -61,7 +64,7 @@ def switch_metrics(
         jump_nmm = float(np.nanmax(np.abs(np.diff(u[lo:hi]))))
     end = next((k for k, e in losses if k > k0), buf.rows)
     text = buf.column("text2_nmm" if torque_dof == "flexion" else "text1_nmm")[k0:end]
-    if text.size and target_nmm != 0:
+    if text.size and target_nmm != 0 and not profiled:
         overshoot_pct = max(
             0.0,
             float(

@@ -55,6 +55,7 @@ def tracking_metrics(
     window_after_switch_s: float,
     period_s: float,
     contact_window_s: float = CONTACT_WINDOW_S,
+    desired_column: str | None = None,
 ) -> dict[str, float | None]:
     pos_err = buf.column("ref_pos1_deg") - buf.column("pos1_deg")
     out: dict[str, float | None] = {
@@ -75,7 +76,10 @@ def tracking_metrics(
         out["joint1_position_rmse_contact_deg"] = _rmse(pos_err[start:win_end])
         out["joint1_position_mae_contact_deg"] = _mae(pos_err[start:win_end])
     if start < end:
-        terr = target_nmm - buf.column("text2_nmm")[start:end]
+        # a desired-torque profile (``controller.contact.then``): the error is against
+        # what was desired at each cycle, not against the constant target
+        want = target_nmm if desired_column is None else buf.column(desired_column)[start:end]
+        terr = want - buf.column("text2_nmm")[start:end]
         out["joint2_torque_rmse_nmm"] = _rmse(terr)
         out["joint2_torque_mae_nmm"] = _mae(terr)
     t1 = buf.column("tmeas1_nmm")[switch_cycle:end]

@@ -129,6 +129,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
         target_nmm=contact.target_nmm,
         band_pct=band,
         torque_dof=contact.torque_dof,
+        profiled=bool(contact.then),
     )
     switch_cycle = next(
         (k for k, e in r.ctrl_events if e.kind == "switch" and e.to_mode == "torque"), None
@@ -148,6 +149,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
         end_cycle=loss_cycle,
         window_after_switch_s=sc.host.torque_window_after_switch_s,
         period_s=sc.period_us * 1e-6,
+        desired_column="td2_nmm" if contact.then and contact.torque_dof == "flexion" else None,
     )
     timing = _timing(sc, r)
     checks: list[CheckResult] = []

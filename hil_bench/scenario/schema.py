@@ -456,6 +456,16 @@ class Scenario(Declared):
                         f"impossible switch window [{a}, {b}] for a {self.duration_s} s run",
                     )
                 )
+        if self.controller.contact.then and sw is not None:
+            for key in ("max_overshoot_pct", "settle_time_s"):
+                if getattr(sw, key) is not None:
+                    problems.append(
+                        (
+                            ("expect", "switch", key),
+                            "measured against a constant target: not defined with a desired-"
+                            "torque profile (controller.contact.then)",
+                        )
+                    )
         for i, f in enumerate(self.faults):
             start = f.start_s(self.period_us)
             if start >= self.duration_s:

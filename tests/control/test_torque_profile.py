@@ -133,3 +133,47 @@ def test_an_empty_profile_is_the_constant_target() -> None:
     ta = [o.torque_desired_nmm[1] for o in run(a, [0.0, 40.0] + [300.0] * 20)[1]]
     tb = [o.torque_desired_nmm[1] for o in run(b, [0.0, 40.0] + [300.0] * 20)[1]]
     assert ta == tb and ta[-1] == 300.0
+
+
+def test_with_a_profile_the_torque_error_is_against_the_desired_torque_and_overshoot_unmeasured(
+    tmp_path: Path,
+) -> None:
+    """Review: with ``contact.then`` the report still compared the measured torque with the
+    constant target, so the commanded chirp counted as joint 2 tracking error (and its
+    lag behind the chirp did not), and the chirp's +50 as 25 % overshoot."""
+    import numpy as np
+
+    from hil_bench.run.runner import RunOptions, run_scenario
+    from hil_bench.scenario.schema import load_scenario
+
+    root = Path(__file__).parents[2]
+    sc = load_scenario(root / "scenarios" / "identification_contact.yaml")
+    res = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
+    m, sw = res.report.metrics, res.report.switch
+    d = res.trace
+    text2, td2 = d.column("text2_nmm"), d.column("td2_nmm")
+    ev = next(e for e in sw.events if e.to_mode == "torque")
+    switch = int(np.argmin(np.abs(d.column("t_s") - ev.t_s)))
+    start = switch + round(sc.host.torque_window_after_switch_s / (sc.period_us * 1e-6))
+    err_desired = td2[start:] - text2[start:]
+    err_target = sc.controller.contact.target_nmm - text2[start:]
+    rmse = float(np.sqrt(np.mean(err_desired**2)))
+    rmse_vs_target = float(np.sqrt(np.mean(err_target**2)))
+    assert m["joint2_torque_rmse_nmm"] == pytest.approx(rmse)
+    assert abs(rmse - rmse_vs_target) > 1.0  # the two readings differ on this run (25.7, 20.4)
+    assert sw.overshoot_pct is None and sw.settling_time_s is None
+
+
+def test_overshoot_and_settling_expectations_are_refused_with_a_profile() -> None:
+    text = """
+name: p
+duration_s: 1.0
+controller:
+  contact: {target_nmm: 200, ramp_s: 0.1, then: [{offset_nmm: 10, duration_s: 0.1}]}
+reference:
+  flexion: [{from_deg: 15, to_deg: 40, speed_deg_s: 20}]
+expect:
+  switch: {max_overshoot_pct: 20}
+"""
+    with pytest.raises(ScenarioError, match=r"expect\.switch\.max_overshoot_pct.*constant target"):
+        load_scenario_text(text, "p.yaml")
