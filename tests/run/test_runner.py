@@ -314,7 +314,10 @@ r = run_scenario(sc, RunOptions(out_dir=out, duration_s=0.2, on_phase=on_phase))
 print(json.dumps([threads, r.report.artifact_errors, r.report.recording_error,
                   r.report.frames.sent + r.report.frames.received]))
 """
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    # a safety net, not a pace: a forked writer that hangs must fail the test, not the suite
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False
+    )
     assert done.returncode == 0, done.stderr
     threads, artifact_errors, recording_error, frames = json.loads(done.stdout.splitlines()[-1])
     assert threads == [1]
