@@ -135,5 +135,9 @@ def test_slow_part_lowers_the_peak_factor_of_the_open_chain() -> None:
             torque_noise_sigma_nmm=3.0, torque_noise_slow_sigma_nmm=4.0, torque_noise_corner_hz=1.0
         )
     )
-    assert white > 3.2  # ≈3.5 (seed 7)
-    assert slow < white - 0.5  # ≈2.75
+    # Bounds from the model, not from a run: the 50 Hz low-pass correlates ≈3 samples at
+    # 1 kHz, so a window holds ≈450 independent ones, whose largest |z| is about
+    # sqrt(2 ln 900) ≈ 3.7 less its known downward correction (≈3.3-3.5). A 1 Hz corner
+    # carrying most of the power leaves a few independent values per window: far lower.
+    assert white > 3.2
+    assert slow < white - 0.5
