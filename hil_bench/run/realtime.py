@@ -11,6 +11,16 @@ soft ``RLIMIT_RTTIME`` makes the kernel send SIGXCPU when the loop burns that
 much CPU without blocking once; the handler demotes the thread to normal
 priority and the run goes on (and says so).
 
+CPUs: the loop on ``loop_cpu``; a child emulator process on another CPU (it runs
+apart, so it needs a CPU of its own); an in-process emulator's DSP thread on the
+loop's CPU, at the loop's priority. That thread and the loop share one interpreter
+lock, so a second CPU gives them no parallelism, while on it every hand-over
+between them (the command, the answer, the lock) was a cross-CPU wake-up. On the
+loop's CPU, 5 runs alternating with 5 on the other CPU (``bench_realtime.py
+--placement thread``, load average 4.3-4.9): round trip p50 143 µs against 259 µs,
+the loop's cycle p50 222 µs against 362 µs, cycles later than 100 µs 61 against
+686 (the floor beside them: 24 against 420 ticks).
+
 The OS calls are behind ``OsApi`` so tests drive the policy with a fake.
 Only the calling thread is changed (Linux scheduling and affinity are per
 thread): the traffic log's and the recording's writer processes keep normal
@@ -206,9 +216,12 @@ def realtime_loop(
 ) -> Iterator[Granted]:
     """Apply the policy to the calling thread for the ``with`` body, and undo all of it after.
 
-    ``companions`` are thread ids that get the same policy on the emulator CPU: an
+    ``companions`` are thread ids that get the same policy on the loop's CPU: an
     in-process emulator's DSP thread, which the loop waits for (at normal priority a
-    loaded machine starves it, and the loop sees only stale answers).
+    loaded machine starves it, and the loop sees only stale answers). Not on the other
+    CPU: the two threads share one interpreter lock, so there is no parallelism to win
+    there, and every hand-over between them (command, answer, lock) was a cross-CPU
+    wake-up (see the module docstring).
     ``warn`` gets one line naming everything the OS refused (``try``);
     ``require`` raises ``RealtimeError`` instead, with nothing left applied.
     """
@@ -341,8 +354,10 @@ def _companions(a: _Applying, tids: Sequence[int], *, processes: bool = False) -
                 api.set_rttime((soft, hard), tid)
                 undo.append(partial(api.set_rttime, old_limits, tid))
             old_cpus = api.get_affinity(tid)
-            if granted.emulator_cpu is not None:
-                api.set_affinity({granted.emulator_cpu}, tid)
+            loop_cpus = granted.loop_cpus or []
+            cpu = granted.emulator_cpu if processes else next(iter(loop_cpus), None)
+            if cpu is not None:
+                api.set_affinity({cpu}, tid)
                 undo.append(partial(api.set_affinity, old_cpus, tid))
             old_policy, old_priority = api.get_scheduler(tid)
             api.set_scheduler(_POLICIES[settings.policy] | _RESET_ON_FORK, settings.priority, tid)

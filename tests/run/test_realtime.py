@@ -182,13 +182,22 @@ def test_sigxcpu_demotes_the_loop_and_its_companions_to_their_old_policy():
     assert fake.sched[0] == (OTHER, 0)
 
 
-def test_companion_thread_gets_the_policy_on_the_emulator_cpu_and_an_ended_one_is_harmless():
+def test_companion_thread_gets_the_policy_on_the_loop_cpu_and_an_ended_one_is_harmless():
+    """The in-process DSP thread shares the loop's GIL: on the loop's CPU, not the other."""
     fake = FakeOs()
     with realtime_loop(TRY, osapi=fake, companions=[4242]) as g:
-        assert fake.sched[4242] == (FIFO, 70) and fake.cpus[4242] == {0}
+        assert g.loop_cpus == [1] and g.emulator_cpu == 0
+        assert fake.sched[4242] == (FIFO, 70) and fake.cpus[4242] == {1}
         assert g.companions == 1
         fake.gone.add(4242)  # the emulator thread ends before the loop does
     assert fake.sched[0] == (OTHER, 0) and fake.cpus[0] == {0, 1} and gc.isenabled()
+
+
+def test_a_companion_thread_is_not_pinned_when_the_loop_is_not():
+    fake = FakeOs(refuse={"set_affinity"})
+    with realtime_loop(TRY, osapi=fake, companions=[4243]) as g:
+        assert g.loop_cpus is None and fake.sched[4243] == (FIFO, 70)
+        assert fake.cpus[4243] == {0, 1}
 
 
 def test_a_child_process_is_adopted_with_its_own_rttime_limit_and_undone_after():
@@ -200,6 +209,7 @@ def test_a_child_process_is_adopted_with_its_own_rttime_limit_and_undone_after()
         assert 555 not in fake.sched  # not at the loop's start: the child is still starting
         adopt(g, [555])
         assert fake.sched[555] == (FIFO, 70) and g.companions == 1
+        assert fake.cpus[555] == {0}  # a child process: the other CPU than the loop's
         assert fake.child_rttime[555] == (int(TRY.rttime_limit_ms * 1000), -1)
         assert fake.sigxcpu is not None
         fake.sigxcpu()
