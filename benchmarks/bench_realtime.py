@@ -16,6 +16,12 @@ The bench's send lateness is set beside the floor's (a bare sleep-loop process o
 loop's CPU, one priority above it, running during the run). Goals (issue 13):
 p99 ≤ 1.1 × the floor's p99, and p99 ≤ 150 µs when the machine is idle; the load
 average is printed with each run, since "idle" is the machine's, not ours.
+Beside the ratio, the same run's loop cycles and floor ticks later than 5, 20, 50, 100,
+300 and 1000 µs are counted: a paired comparison that a p99 of 2 µs moving by one
+microsecond does not swing, and that tells a stall of the machine (both late) from
+lateness of the bench's own (the loop late, the floor not). A summary per checkout and
+placement follows the table: the median ratio, how many runs meet each goal, and the
+counts summed over the runs.
 
 An independent witness: where ``cyclictest`` (rt-tests) is installed, it runs
 beside each whole command, with the same policy and priority and the run's
@@ -36,6 +42,7 @@ import json
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -43,26 +50,67 @@ from pathlib import Path
 
 import yaml
 
+from hil_bench.bus.isolation import ENV_FLAG, isolated_argv
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "realtime_contact.yaml"
 PLACEMENTS = {
     "thread": [],
-    "process": ["--isolate", "--emulator", "process", "--interface", "udp_multicast"],
+    # under ``isolated_argv`` (what ``--isolate`` does, around the driver below)
+    "process": ["--emulator", "process", "--interface", "udp_multicast"],
 }
 # the in-process emulator through the library, with a chosen set of writers: what each
 # writer costs the loop
 WRITERS = {"thread-bare": (False, None), "thread-log": (False, ".log"), "thread-rec": (True, None)}
-LIBRARY_RUN = """
-import json, sys
+THRESHOLDS_US = (5, 20, 50, 100, 300, 1000)
+# Each run goes through this driver: the command line (``cli``) or the library (``lib``),
+# with the loop's per-cycle lateness and the floor's ticks inside the loop's span kept
+# (wrapping public methods only, so that any checkout can be measured), and the cycles
+# beyond each threshold counted for both: a paired comparison of the same run, beside
+# the p99 ratio, that single microseconds at a p99 of 2 µs do not swing.
+DRIVER = """
+import json, sys, time
+from contextlib import contextmanager
 from pathlib import Path
-from hil_bench.run.runner import RunOptions, run_scenario
-from hil_bench.scenario.schema import load_scenario
-out, rt, duration_s, scenario, recording, canlog = sys.argv[1:]
-opts = RunOptions(
-    out_dir=Path(out) / "lib", recording=recording == "1", canlog=canlog or None, rt=rt,
-    duration_s=float(duration_s),
-)
-run_scenario(load_scenario(scenario), opts)
+import numpy as np
+from hil_bench.run import floor, runner
+counts, how, *argv = sys.argv[1:]
+thresholds = json.loads(counts)["thresholds_us"]
+seen = {}
+stop, beside, run = floor.ReferenceFloor.stop, floor.ConcurrentFloor.beside, runner.Runner.run
+def kept_stop(self, *a, **k):
+    seen["floor"] = stop(self, *a, **k)
+    return seen["floor"]
+@contextmanager
+def spanned(self, *a, **k):
+    with beside(self, *a, **k):
+        start = time.monotonic_ns()
+        try:
+            yield
+        finally:
+            seen["span"] = (start, time.monotonic_ns())
+def counted(self):
+    result = run(self)
+    late = result.trace.column("lateness_us")
+    late = late[~np.isnan(late)]
+    ticks = seen.get("floor")
+    ref = np.array(ticks.window_us(*seen["span"])) if ticks and "span" in seen else None
+    out = {"loop": [int((late > t).sum()) for t in thresholds]}
+    out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
+    Path(json.loads(counts)["out"]).write_text(json.dumps(out))
+    return result
+floor.ReferenceFloor.stop, floor.ConcurrentFloor.beside = kept_stop, spanned
+runner.Runner.run = counted
+if how == "cli":
+    from hil_bench.cli import main
+    main(argv, prog_name="hil-bench")
+else:
+    from hil_bench.scenario.schema import load_scenario
+    out, rt, duration_s, scenario, recording, canlog = argv
+    runner.run_scenario(load_scenario(scenario), runner.RunOptions(
+        out_dir=Path(out) / "lib", recording=recording == "1", canlog=canlog or None, rt=rt,
+        duration_s=float(duration_s),
+    ))
 """
 
 
@@ -120,14 +168,18 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
     scenario = str(checkout / SCENARIO.relative_to(ROOT))
     with tempfile.TemporaryDirectory() as out:
         load = os.getloadavg()[0]
+        counts_file = Path(out) / "counts.json"
+        counts = json.dumps({"thresholds_us": THRESHOLDS_US, "out": str(counts_file)})
         if placement in WRITERS:
             recording, canlog = WRITERS[placement]
             args = [out, rt, str(duration_s), scenario, "1" if recording else "0", canlog or ""]
-            cmd = [sys.executable, "-c", LIBRARY_RUN, *args]
+            cmd = [sys.executable, "-c", DRIVER, counts, "lib", *args]
         else:
-            cmd = [sys.executable, "-m", "hil_bench", "run", scenario, "--rt", rt]
+            cmd = [sys.executable, "-c", DRIVER, counts, "cli", "run", scenario, "--rt", rt]
             cmd += ["--duration", str(duration_s), "--out", out, "-q", *PLACEMENTS[placement]]
         env = {**os.environ, "PYTHONPATH": str(checkout)}
+        if placement == "process":  # udp_multicast: never outside a private namespace
+            cmd, env = isolated_argv(cmd), {**env, ENV_FLAG: "1"}
         # ``-c`` and ``-m`` put the working directory first on sys.path
         witness = start_witness(rt)
         try:
@@ -138,6 +190,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         if not reports:
             return {"placement": placement, "error": proc.stderr.strip()[-200:], "load": load}
         rep = json.loads(reports[0].read_text())
+        paired = json.loads(counts_file.read_text()) if counts_file.exists() else {}
     t = rep["timing"]
     ref = (t.get("reference") or {}).get("lateness_us") or {}
     lat = t["lateness_us"] or {}
@@ -150,6 +203,10 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "floor_p99": ref.get("p99"),
         "max": lat.get("max"),
         "floor_max": ref.get("max"),
+        "late_loop": paired.get("loop"),
+        "late_floor": paired.get("floor"),
+        "rtt_p50": (t.get("round_trip_us") or {}).get("p50"),
+        "loop_p50": (t.get("loop_us") or {}).get("p50"),
         "missed": t["missed_deadlines"],
         "aborted": rep["abort_reason"],
         "ct_p99": ct_p99,
@@ -173,29 +230,80 @@ def main() -> int:
     args = ap.parse_args()
     places = [*PLACEMENTS, *WRITERS] if args.placement == "all" else [args.placement]
     checkouts = [ROOT, *(c.resolve() for c in args.checkout)]
+    late = "/".join(str(t) for t in THRESHOLDS_US)
     print(f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}:\n")
     print(
         "| checkout | emulator | run | load avg | granted | p99 µs | floor p99 µs | p99 / floor | "
-        "max µs | floor max µs | cyclictest p99 / max µs | missed | aborted |"
+        f"max µs | floor max µs | loop cycles > {late} µs | floor ticks > {late} µs | "
+        "round trip p50 µs | loop p50 µs | cyclictest p99 / max µs | missed | aborted |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---" * 17 + "|")
+    rows: dict[tuple[str, str], list[dict[str, object]]] = {}
     for place in places:
         for k in range(args.runs):
             for c in checkouts:
-                _row(c, place, k, one_run(c, place, args.rt, args.duration))
+                r = one_run(c, place, args.rt, args.duration)
+                rows.setdefault((c.name, place), []).append(r)
+                _row(c, place, k, r)
+    print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
+          f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
+          "median round trip p50 µs | median loop p50 µs |")  # fmt: skip
+    print("|---" * 11 + "|")
+    for (name, place), runs in rows.items():
+        _summary(name, place, [r for r in runs if "error" not in r])
     return 0
+
+
+def _num(v: object) -> float | None:
+    return float(v) if isinstance(v, (int, float)) else None
+
+
+def _median(values: list[float | None]) -> str:
+    v = sorted(x for x in values if x is not None)
+    return f"{statistics.median(v):.2f}" if v else "–"
+
+
+def _counts(c: object) -> str:
+    return "/".join(str(n) for n in c) if isinstance(c, list) else "–"
+
+
+def _summed(runs: list[dict[str, object]], key: str) -> str:
+    lists = [r[key] for r in runs if isinstance(r[key], list)]
+    return _counts([sum(col) for col in zip(*lists, strict=True)]) if lists else "–"
+
+
+def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
+    """One line per checkout and placement: the goals' counts, and the paired counts summed."""
+    ratios = [
+        p / f
+        for p, f in ((_num(r["p99"]), _num(r["floor_p99"])) for r in runs)
+        if p is not None and f is not None and f > 0
+    ]
+    p99s = [_num(r["p99"]) for r in runs]
+    loads = [float(r["load"]) for r in runs]  # type: ignore[arg-type]
+    span = f"{min(loads):.1f}–{max(loads):.1f}" if loads else "–"
+    print(
+        f"| {name} | {place} | {len(runs)} | {span} | {_median(list(ratios))} | "
+        f"{sum(x <= 1.1 for x in ratios)} of {len(ratios)} | "
+        f"{sum(p is not None and p <= 150 for p in p99s)} of {len(runs)} | "
+        f"{_summed(runs, 'late_loop')} | {_summed(runs, 'late_floor')} | "
+        f"{_median([_num(r['rtt_p50']) for r in runs])} | "
+        f"{_median([_num(r['loop_p50']) for r in runs])} |",
+        flush=True,
+    )
 
 
 def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
     head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} ||||||||", flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 13, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
         f"{head} {r['granted']} | {r['p99']} | "
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
-        f"{r['floor_max']} | {ct} | {r['missed']} | {r['aborted'] or 'no'} |",
+        f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
+        f"{r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | {r['aborted'] or 'no'} |",
         flush=True,
     )
 
