@@ -26,6 +26,14 @@ from hil_bench.run.supervisor import Interrupt, Stop, StopDecision, StopKind, Su
 
 Pair = tuple[float, float]
 
+#: Real time: the wait for an answer ends this long before the next deadline, so that a
+#: wait that times out returns before the next cycle's spin (the clock's 200 µs) begins.
+#: Ending 50 µs before it, 182 waits ran into the next cycle in a 3 s run (ftrace, load
+#: 5.6), ending 22-146 µs (p10-p50) after its deadline while the floor was on time (median
+#: 1.2 µs); 168 of them had timed out. A later answer is not lost: the next cycle's poll
+#: takes it, and it still answers the latest command.
+ANSWER_MARGIN_NS = 300_000
+
 
 @dataclass
 class Plan:
@@ -151,14 +159,14 @@ class ControlLoop:
         link.poll()
         if peer.pumped or link.answered(seq):
             return
-        # lock-step: wait for the remote DSP (wall time); real time: until the next
-        # deadline, after which a late answer is counted as missing
+        # lock-step: wait for the remote DSP (wall time); real time: until shortly before
+        # the next deadline (``ANSWER_MARGIN_NS``), after which a late answer is missing
         if self.lockstep:
             link.await_answer(seq, self.wall_now() + self.answer_timeout_ns, self.wall_now)
         else:
-            limit = deadline_ns + self.period_ns - 50_000
+            limit = deadline_ns + self.period_ns - ANSWER_MARGIN_NS
             if link.await_answer(seq, limit, self.clock.now_ns):
                 self.samples.rtt_us.append((link.meas_rx_ns - sent_ns) / 1000.0)
 
 
-__all__ = ["ControlLoop", "Plan", "Samples"]
+__all__ = ["ANSWER_MARGIN_NS", "ControlLoop", "Plan", "Samples"]
