@@ -403,7 +403,8 @@ class Runner:
         off), undone after; ``require`` refused raises ``SetupError`` before ENABLE.
 
         The emulator's DSP gets the same policy, since the loop waits for it: an in-process
-        DSP thread here, a child process once it is up (``_adopt_child``)."""
+        DSP thread here, on the loop's CPU (they share one GIL), a child process once it
+        is up, on the other CPU (``_adopt_child``)."""
         tid = peer.rt_tid if isinstance(peer, InProcessEmulator) else None
         try:
             with realtime_loop(
