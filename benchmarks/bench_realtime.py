@@ -96,6 +96,7 @@ def counted(self):
     ticks = seen.get("floor")
     ref = np.array(ticks.window_us(*seen["span"])) if ticks and "span" in seen else None
     out = {"loop": [int((late > t).sum()) for t in thresholds]}
+    out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
     out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
     Path(json.loads(counts)["out"]).write_text(json.dumps(out))
     return result
@@ -205,6 +206,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "floor_max": ref.get("max"),
         "late_loop": paired.get("loop"),
         "late_floor": paired.get("floor"),
+        "stale": paired.get("stale"),
         "rtt_p50": (t.get("round_trip_us") or {}).get("p50"),
         "loop_p50": (t.get("loop_us") or {}).get("p50"),
         "missed": t["missed_deadlines"],
@@ -235,9 +237,10 @@ def main() -> int:
     print(
         "| checkout | emulator | run | load avg | granted | p99 µs | floor p99 µs | p99 / floor | "
         f"max µs | floor max µs | loop cycles > {late} µs | floor ticks > {late} µs | "
-        "round trip p50 µs | loop p50 µs | cyclictest p99 / max µs | missed | aborted |"
+        "stale cycles | round trip p50 µs | loop p50 µs | cyclictest p99 / max µs | missed | "
+        "aborted |"
     )
-    print("|---" * 17 + "|")
+    print("|---" * 18 + "|")
     rows: dict[tuple[str, str], list[dict[str, object]]] = {}
     for place in places:
         for k in range(args.runs):
@@ -247,8 +250,8 @@ def main() -> int:
                 _row(c, place, k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
           f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
-          "median round trip p50 µs | median loop p50 µs |")  # fmt: skip
-    print("|---" * 11 + "|")
+          "stale cycles (sum) | median round trip p50 µs | median loop p50 µs |")  # fmt: skip
+    print("|---" * 12 + "|")
     for (name, place), runs in rows.items():
         _summary(name, place, [r for r in runs if "error" not in r])
     return 0
@@ -287,6 +290,7 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
         f"{sum(x <= 1.1 for x in ratios)} of {len(ratios)} | "
         f"{sum(p is not None and p <= 150 for p in p99s)} of {len(runs)} | "
         f"{_summed(runs, 'late_loop')} | {_summed(runs, 'late_floor')} | "
+        f"{sum(int(r['stale']) for r in runs if isinstance(r['stale'], int))} | "
         f"{_median([_num(r['rtt_p50']) for r in runs])} | "
         f"{_median([_num(r['loop_p50']) for r in runs])} |",
         flush=True,
@@ -296,14 +300,15 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
 def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
     head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} " + "|" * 13, flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 14, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
         f"{head} {r['granted']} | {r['p99']} | "
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
-        f"{r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | {r['aborted'] or 'no'} |",
+        f"{r['stale']} | {r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | "
+        f"{r['aborted'] or 'no'} |",
         flush=True,
     )
 
