@@ -1,17 +1,19 @@
-"""Cost of the frame codec per call, compiled fast path against cantools (a benchmark, not a test).
+"""Cost of the frame codec per call: the C kernel, the Python fast path, cantools (a benchmark,
+not a test).
 
     python benchmarks/bench_codec.py [--calls N]
 
-For every message type: ``Sender.encode`` on the fast path against the same
-call on the cantools oracle (``Sender(node, oracle=True)``, the reference the
-tests compare the fast path with), and likewise ``Receiver.receive``.
-Each call is timed with ``perf_counter_ns``; the fast and the cantools call
-alternate, so drift and noisy neighbours on the VM hit both alike. Receive is
-fed frames with consecutive counters, so every call takes the full OK path
-(DLC, CRC, counter, decode). The garbage collector stays on, as in the loop.
-The last rows add up one lock-step cycle: the host encodes ACTUATOR_CMD, the
-DSP receives it and encodes ENCODERS and JOINT_TORQUES, the host receives
-both (three encodes and three receives).
+For every message type: ``Sender.encode`` with the compiled kernel (``kernel="c"``), the
+Python fast path (``kernel="python"``, the C kernel's reference) and the cantools oracle
+(``oracle=True``, the fast path's reference), and likewise ``Receiver.receive``. Each call
+is timed with ``perf_counter_ns``; the three alternate call by call, so drift and noisy
+neighbours on the VM hit all alike, and every C result is checked equal to the Python one
+(a benchmark of a wrong kernel would be worthless). Receive is fed frames with consecutive
+counters, so every call takes the full OK path (DLC, CRC, counter, decode). The garbage
+collector stays on, as in the loop. The last rows add up one lock-step cycle: the host
+encodes ACTUATOR_CMD, the DSP receives it and encodes ENCODERS and JOINT_TORQUES, the host
+receives both (three encodes and three receives). Without the compiled kernel the C columns
+are absent.
 """
 
 from __future__ import annotations
@@ -40,71 +42,139 @@ CASES: list[tuple[codec.Frame, str, str]] = [
     (codec.DspControl(codec.DspRequest.ENABLE), "HOST", "FINGER_DSP"),
 ]
 CYCLE = ("ACTUATOR_CMD", "ENCODERS", "JOINT_TORQUES")
+#: Column order; "c" only where the kernel is built.
+PATHS = ("c", "python", "cantools") if codec.CODEC_KERNEL == "c" else ("python", "cantools")
 
 
-def timed_pair(
-    fast: Callable[[int], object], ref: Callable[[int], object], n: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-call µs of ``fast(i)`` and ``ref(i)``, alternating, after a short warm-up."""
+def timed_alternating(fns: list[Callable[[int], object]], n: int) -> list[np.ndarray]:
+    """Per-call µs of each ``fn(i)``, the functions called in turn, after a short warm-up."""
     clock = time.perf_counter_ns
     for i in range(min(n, 1000)):
-        fast(i)
-        ref(i)
-    a, b = np.empty(n), np.empty(n)
+        for fn in fns:
+            fn(i)
+    out = [np.empty(n) for _ in fns]
     for i in range(n):
-        t0 = clock()
-        fast(i)
-        t1 = clock()
-        ref(i)
-        t2 = clock()
-        a[i] = t1 - t0
-        b[i] = t2 - t1
-    return a / 1000.0, b / 1000.0
+        for fn, times in zip(fns, out, strict=True):
+            t0 = clock()
+            fn(i)
+            times[i] = clock() - t0
+    return [t / 1000.0 for t in out]
 
 
-def bench_case(
-    frame: codec.Frame, tx_node: str, rx_node: str, n: int
-) -> dict[str, tuple[Any, Any]]:
-    """Per-call µs of encode and receive of ``frame``: (fast, cantools) for each."""
-    tx_fast, tx_ref = codec.Sender(tx_node), codec.Sender(tx_node, oracle=True)
-    enc = timed_pair(lambda i: tx_fast.encode(frame), lambda i: tx_ref.encode(frame), n)
+def _sender(node: str, path: str) -> codec.Sender:
+    if path == "cantools":
+        return codec.Sender(node, oracle=True)
+    return codec.Sender(node, kernel=path)
+
+
+def _receiver(node: str, path: str) -> codec.Receiver:
+    if path == "cantools":
+        return codec.Receiver(node, oracle=True)
+    return codec.Receiver(node, kernel=path)
+
+
+def bench_case(frame: codec.Frame, tx_node: str, rx_node: str, n: int) -> dict[str, list[Any]]:
+    """Per-call µs of encode and receive of ``frame``, one array per path (``PATHS``)."""
+    senders = [_sender(tx_node, path) for path in PATHS]
+    sent: dict[int, Any] = {}
+
+    def encoder(k: int, tx: codec.Sender) -> Callable[[int], object]:
+        def call(i: int) -> None:
+            msg = tx.encode(frame)
+            if k == 0:
+                sent[i] = msg
+            elif PATHS[k] == "python" and not msg.equals(sent.pop(i)):
+                raise SystemExit(f"{frame.MESSAGE}: the C kernel's frame differs from Python's")
+
+        return call
+
+    enc = timed_alternating([encoder(k, tx) for k, tx in enumerate(senders)], n)
     # Frames with consecutive counters; the warm-up and the timed calls use up to 2n.
-    source = codec.Sender(tx_node)
+    source = codec.Sender(tx_node, kernel="python")
     msgs: list[can.Message] = [source.encode(frame) for _ in range(2 * n)]
-    rx_fast, rx_ref = codec.Receiver(rx_node), codec.Receiver(rx_node, oracle=True)
-    fast_feed, ref_feed = iter(msgs), iter(msgs)
+    got: dict[int, Any] = {}
 
-    def fast_rx(i: int) -> None:
-        assert rx_fast.receive(next(fast_feed)).check is codec.Check.OK
+    def receiver(k: int, rx: codec.Receiver) -> Callable[[int], object]:
+        feed = iter(msgs)
 
-    def ref_rx(i: int) -> None:
-        assert rx_ref.receive(next(ref_feed)).check is codec.Check.OK
+        def call(i: int) -> None:
+            r = rx.receive(next(feed))
+            if r.check is not codec.Check.OK:
+                raise SystemExit(f"{frame.MESSAGE}: {PATHS[k]} receive gave {r.check}")
+            if k == 0:
+                got[i] = r
+            elif PATHS[k] == "python" and r != got.pop(i):
+                raise SystemExit(f"{frame.MESSAGE}: the C kernel's Received differs from Python's")
 
-    return {"encode": enc, "receive": timed_pair(fast_rx, ref_rx, n)}
+        return call
+
+    receivers = [_receiver(rx_node, path) for path in PATHS]
+    rec = timed_alternating([receiver(k, rx) for k, rx in enumerate(receivers)], n)
+    return {"encode": enc, "receive": rec}
+
+
+def bench_construction(n: int) -> tuple[float, float] | None:
+    """Median µs of a C receive of ENCODERS with the frame and ``Received`` slot-filled, and
+    with their classes called instead (``codec._descriptors`` off), alternating."""
+    if codec.CODEC_KERNEL != "c":
+        return None
+    slot_filled = codec.Receiver("HOST", kernel="c")
+    real = codec._descriptors
+    codec._descriptors = lambda cls: None  # type: ignore[assignment]
+    try:
+        called = codec.Receiver("HOST", kernel="c")
+    finally:
+        codec._descriptors = real
+    source = codec.Sender("FINGER_DSP", kernel="python")
+    msgs = [source.encode(codec.Encoders((12.345, 45.678), 7)) for _ in range(2 * n)]
+    feeds = iter(msgs), iter(msgs)
+    a, b = timed_alternating(
+        [lambda i: slot_filled.receive(next(feeds[0])), lambda i: called.receive(next(feeds[1]))],
+        n,
+    )
+    return float(np.median(a)), float(np.median(b))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--calls", type=int, default=20_000)
     n = ap.parse_args().calls
-    print(f"# codec cost per call, µs ({n} calls each; Python {platform.python_version()})\n")
-    print("| message | op | fast median | fast p99 | cantools median | cantools p99 | speed-up |")
-    print("|---|---|---|---|---|---|---|")
-    medians: dict[tuple[str, str], tuple[float, float]] = {}
-    for frame, tx_node, rx_node in CASES:
-        for op, (a, b) in bench_case(frame, tx_node, rx_node, n).items():
-            ma, mb = float(np.median(a)), float(np.median(b))
-            medians[(frame.MESSAGE, op)] = (ma, mb)
-            print(
-                f"| {frame.MESSAGE} | {op} | {ma:.2f} | {np.percentile(a, 99):.2f} "
-                f"| {mb:.2f} | {np.percentile(b, 99):.2f} | {mb / ma:.1f}× |"
-            )
-    fast = sum(medians[(m, op)][0] for m in CYCLE for op in ("encode", "receive"))
-    ref = sum(medians[(m, op)][1] for m in CYCLE for op in ("encode", "receive"))
     print(
-        f"\nOne lock-step cycle (3 encodes + 3 receives, sum of medians): "
-        f"fast {fast:.1f} µs, cantools {ref:.1f} µs ({ref / fast:.1f}×)."
+        f"# codec cost per call, µs ({n} calls each; Python {platform.python_version()}; "
+        f"kernels alternating: {', '.join(PATHS)})\n"
     )
+    cols = " | ".join(f"{p} median | {p} p99" for p in PATHS)
+    ratio = " | Python/C |" if "c" in PATHS else " |"
+    print(f"| message | op | {cols}{ratio} cantools/Python |")
+    print("|---|---|" + "---|" * (2 * len(PATHS) + 1 + ("c" in PATHS)))
+    medians: dict[tuple[str, str], dict[str, float]] = {}
+    for frame, tx_node, rx_node in CASES:
+        for op, arrays in bench_case(frame, tx_node, rx_node, n).items():
+            med = {p: float(np.median(a)) for p, a in zip(PATHS, arrays, strict=True)}
+            medians[(frame.MESSAGE, op)] = med
+            cells = " | ".join(
+                f"{med[p]:.2f} | {np.percentile(a, 99):.2f}"
+                for p, a in zip(PATHS, arrays, strict=True)
+            )
+            speed = f" | {med['python'] / med['c']:.1f}×" if "c" in PATHS else ""
+            print(
+                f"| {frame.MESSAGE} | {op} | {cells}{speed} | "
+                f"{med['cantools'] / med['python']:.1f}× |"
+            )
+    cycle = {
+        p: sum(medians[(m, op)][p] for m in CYCLE for op in ("encode", "receive")) for p in PATHS
+    }
+    print(
+        "\nOne lock-step cycle (3 encodes + 3 receives, sum of medians): "
+        + ", ".join(f"{p} {cycle[p]:.1f} µs" for p in PATHS)
+        + "."
+    )
+    built = bench_construction(n)
+    if built is not None:
+        print(
+            f"C receive of ENCODERS, median: frame and Received slot-filled {built[0]:.2f} µs, "
+            f"their classes called {built[1]:.2f} µs."
+        )
 
 
 if __name__ == "__main__":

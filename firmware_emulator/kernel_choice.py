@@ -1,7 +1,10 @@
-"""Which plant step runs: the compiled ``_plantc`` or the Python reference (``plant`` module doc).
+"""Which compiled kernels run: the plant step (``_plantc``) and the frame codec (``_codecc``).
 
-Apart from ``plant`` so that a front end can catch ``PlantKernelError`` (raised while
-``plant`` imports) without importing ``plant`` again.
+Each has a Python reference (``plant``, ``hil_bench.bus.codec``) and an environment
+variable read once, when its module imports: ``python`` forces the reference, ``c``
+requires the compiled kernel, unset or ``auto`` takes it where it was built. Apart from
+both modules so that a front end can catch ``KernelChoiceError`` (raised while they
+import) without importing them again.
 """
 
 from __future__ import annotations
@@ -10,30 +13,53 @@ import importlib
 import os
 from types import ModuleType
 
-#: Environment variable choosing the kernel: ``python`` (the reference), ``c``, or unset (auto).
+#: Environment variable choosing the plant kernel: ``python`` (the reference), ``c``, or auto.
 PLANT_KERNEL_ENV = "HIL_BENCH_PLANT_KERNEL"
+#: Environment variable choosing the codec kernel, read as ``PLANT_KERNEL_ENV`` is.
+CODEC_KERNEL_ENV = "HIL_BENCH_CODEC_KERNEL"
 
-__all__ = ["PLANT_KERNEL_ENV", "PlantKernelError", "load_kernel"]
+__all__ = [
+    "CODEC_KERNEL_ENV",
+    "PLANT_KERNEL_ENV",
+    "KernelChoiceError",
+    "PlantKernelError",
+    "load_codec_kernel",
+    "load_kernel",
+]
 
 
-class PlantKernelError(ImportError):
-    """``HIL_BENCH_PLANT_KERNEL`` names no kernel, or one this install does not have."""
+class KernelChoiceError(ImportError):
+    """A kernel variable names no kernel, or one this install does not have."""
 
 
-def load_kernel() -> ModuleType | None:
-    """The compiled step, or None for the Python reference (forced, or not built here)."""
-    want = os.environ.get(PLANT_KERNEL_ENV, "").strip().lower()
+#: The name the front ends catch (``cli.run_main``, ``run.emulator_entry``): every kernel's.
+PlantKernelError = KernelChoiceError
+
+
+def _choose(env: str, module: str, what: str) -> ModuleType | None:
+    """``module`` imported, or None for the Python reference (forced, or not built here)."""
+    want = os.environ.get(env, "").strip().lower()
     if want not in ("", "auto", "c", "python"):
-        raise PlantKernelError(f"{PLANT_KERNEL_ENV}={want!r}: expected c, python or auto")
+        raise KernelChoiceError(f"{env}={want!r}: expected c, python or auto")
     if want == "python":
         return None
     try:
-        # Typed where it is used (``plant._Kernel``): a C module has no annotations.
-        compiled = importlib.import_module("firmware_emulator._plantc")
+        # Typed where it is used: a C module has no annotations.
+        compiled = importlib.import_module(module)
     except ImportError as exc:
         if want == "c":
-            raise PlantKernelError(
-                f"{PLANT_KERNEL_ENV}=c but the compiled plant is not built here ({exc})"
+            raise KernelChoiceError(
+                f"{env}=c but the compiled {what} is not built here ({exc})"
             ) from None
         return None
     return compiled
+
+
+def load_kernel() -> ModuleType | None:
+    """The compiled plant step, or None for the Python reference (forced, or not built here)."""
+    return _choose(PLANT_KERNEL_ENV, "firmware_emulator._plantc", "plant")
+
+
+def load_codec_kernel() -> ModuleType | None:
+    """The compiled codec, or None for the Python reference (forced, or not built here)."""
+    return _choose(CODEC_KERNEL_ENV, "hil_bench.bus._codecc", "codec")

@@ -23,11 +23,23 @@ Each frame's mapping is declared once, in ``hil_bench.bus.frames.SPECS``;
   (big-endian, float or multiplexed signals, a conversion other than identity
   or linear) is served by the oracle (``Contract.fallbacks`` says why), so the
   fast path cannot silently mis-pack.
+
+A third, compiled, path runs ``Sender.encode`` and ``Receiver.receive`` whole in C
+(``_codecc.c``) when it was built: ``CODEC_KERNEL`` is ``"c"``, and
+``HIL_BENCH_CODEC_KERNEL=python`` forces the fast path (``firmware_emulator.kernel_choice``).
+The C code knows no DBC: ``_plan_table`` hands it each message's layouts, derived once
+from the fast path's, with the fast path's closures for values of a type the table does not
+cover (a numpy scalar, a list for a pair); what C cannot do exactly (a signal of more than
+62 bits, an integer scale) it refuses, and that message is packed by the fast path, called
+from C. The fast path is its reference, frame by frame (tests/bus/test_codec_kernel.py).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import operator
+import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +54,7 @@ from cantools.database.conversion import (
     NamedSignalConversion,
 )
 
+from firmware_emulator.kernel_choice import load_codec_kernel
 from hil_bench.bus.e2e import COUNTER_SIGNAL, CRC_SIGNAL, crc8, data_id, profile2_crc
 from hil_bench.bus.frames import (
     FAULT_NAMES,
@@ -69,6 +82,7 @@ from hil_bench.bus.frames import (
 from hil_bench.core.shipped import DBC_PATH
 
 __all__ = [
+    "CODEC_KERNEL",
     "DBC_PATH",
     "FAULT_NAMES",
     "FRAME_TYPES",
@@ -592,6 +606,122 @@ def contract() -> Contract:
     return _CONTRACT
 
 
+# -- the compiled kernel: tables derived from the fast path --------------------------------
+
+_KERNEL = load_codec_kernel()
+#: The codec ``Sender`` and ``Receiver`` run by default: ``"c"`` (``_codecc``) or ``"python"``.
+CODEC_KERNEL = "python" if _KERNEL is None else "c"
+
+_RULE_CODE = {Rule.CLAMP: 0, Rule.WRAP: 1, Rule.SATURATE: 2, Rule.EXACT: 3}
+_BIT_CODE = 4
+_SHAPE_CODE = {"scalar": 0, "pair": 1, "bits": 2}
+#: The largest integer every double below it represents exactly, less one bit of headroom.
+_EXACT_FLOAT = 2**52
+
+
+def _kernel_module(kernel: str | None, oracle: bool) -> types.ModuleType | None:
+    """The C module a Sender/Receiver runs: ``kernel`` None is ``CODEC_KERNEL``."""
+    if oracle or kernel == "python":
+        return None
+    if kernel is None:
+        return _KERNEL
+    if kernel != "c":
+        raise ValueError(f"kernel={kernel!r}: expected 'c', 'python' or None")
+    return importlib.import_module("hil_bench.bus._codecc")  # ImportError: not built here
+
+
+def _sig_table(lay: SignalLayout, code: int) -> tuple[Any, ...]:
+    """One signal for C, or ``Unsupported`` where C doubles would not round as Python does."""
+    where = f"signal {lay.name}"
+    if lay.length > 62:
+        raise Unsupported(f"{where}: {lay.length} bits (C holds 62)")
+    if lay.linear:
+        # raw * scale with an int scale is an exact int product in Python, not in C
+        if type(lay.scale) is not float or abs(lay.offset) > _EXACT_FLOAT:
+            raise Unsupported(f"{where}: scale {lay.scale!r}, offset {lay.offset!r}")
+    elif (lay.scale, lay.offset) != (1, 0):
+        raise Unsupported(f"{where}: identity with scale {lay.scale!r}")
+    lo, hi = _range(lay)
+    if code == _RULE_CODE[Rule.CLAMP] and max(abs(lo), abs(hi)) > _EXACT_FLOAT:
+        raise Unsupported(f"{where}: range beyond 2**52")
+    return (
+        code,
+        lay.start,
+        lay.length,
+        int(lay.signed),
+        int(lay.linear),
+        float(lay.scale),
+        float(lay.offset),
+        lo,
+        hi,
+        lay.name,
+    )
+
+
+def _kind_code(kind: type) -> tuple[int, dict[int, Any] | None]:
+    """How C makes a decoded value: int, float, or ``kind(raw)`` cached (``_members``)."""
+    if kind is int:
+        return 0, None
+    if kind is float:
+        return 1, None
+    return 2, {}
+
+
+def _field_tables(codec_: FrameCodec, message: cantools.database.can.Message) -> tuple[Any, ...]:
+    """Each field of ``codec_``'s frame for C: attribute, shape, fast-path packer, signals."""
+    layouts = message_layouts(message)
+    out: list[tuple[Any, ...]] = []
+    for fm, (_, pack) in zip(codec_.spec.fields, codec_.packs, strict=True):
+        code = _BIT_CODE if fm.shape == "bits" else _RULE_CODE[fm.rule]
+        sigs = tuple(_sig_table(layouts[name], code) for name in fm.signals)
+        kind, cache = _kind_code(fm.kind)
+        out.append((fm.field, _SHAPE_CODE[fm.shape], pack, kind, fm.kind, cache, sigs))
+    if len(out) > 64:
+        raise Unsupported(f"{message.name}: more than 64 fields")
+    return tuple(out)
+
+
+def _descriptors(cls: type) -> tuple[Any, ...] | None:
+    """The slots C may fill in field order instead of calling ``cls``, or None to call it.
+
+    Only for a slotted dataclass whose ``__init__`` is the generated one, storing its
+    arguments and nothing else (no ``__post_init__``, every field an ``__init__`` argument,
+    ``object.__new__``): then the object is the one ``cls(*args)`` returns, without the
+    Python call (benchmarks/bench_codec.py measures both).
+    """
+    if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__"):
+        return None
+    init = getattr(cls.__init__, "__code__", None)
+    if init is None or init.co_filename != "<string>":  # the one dataclasses generates from text
+        return None
+    fields_ = dataclasses.fields(cls)
+    if cls.__new__ is not object.__new__ or not all(f.init for f in fields_):
+        return None
+    slots = tuple(vars(cls).get(f.name) for f in fields_)
+    if not all(isinstance(d, types.MemberDescriptorType) for d in slots):
+        return None
+    return slots
+
+
+def _plan_table(
+    c: Contract, frame_type: Any, fid: int, codec_: FrameCodec | None, code: Any
+) -> tuple[Any, ...]:
+    """One message for C: its frame, id, DLC, data ID, and either its fields or ``code``."""
+    message = c.by_id[fid]
+    length = int(message.length)
+    if not 2 <= length <= 8:
+        raise Unsupported(f"{message.name}: DLC {length} (C holds 2..8)")
+    fields_, descrs = None, None
+    if codec_ is not None:
+        try:
+            fields_ = _field_tables(codec_, message)
+            descrs = _descriptors(frame_type)
+            code = None
+        except Unsupported:
+            pass  # C calls the fast path's own function for this message
+    return (frame_type, fid, length, c.data_id[fid], descrs, fields_, code)
+
+
 class Sender:
     """Encodes typed frames for one node; owns its alive counters.
 
@@ -601,7 +731,12 @@ class Sender:
     """
 
     def __init__(
-        self, node: str, contract_: Contract | None = None, *, oracle: bool = False
+        self,
+        node: str,
+        contract_: Contract | None = None,
+        *,
+        oracle: bool = False,
+        kernel: str | None = None,
     ) -> None:
         self.contract = c = contract_ or contract()
         self.node = node
@@ -616,6 +751,22 @@ class Sender:
             pack = codec._pack if codec is not None and not oracle else _oracle_pack(c)
             fid = int(m.frame_id)
             self._plans[t] = (fid, int(m.length), c.data_id[fid], 8 * (m.length - 1), pack)
+        #: The codec this sender runs, ``"c"`` or ``"python"`` (``kernel``: None is
+        #: ``CODEC_KERNEL``; ``oracle`` is always Python).
+        self.kernel = "python"
+        compiled = _kernel_module(kernel, oracle)
+        if compiled is not None:
+            try:
+                tables = tuple(
+                    _plan_table(c, t, plan[0], c.codecs.get(t), plan[4])
+                    for t, plan in self._plans.items()
+                )
+            except Unsupported:
+                return  # a message C cannot hold at all: this sender stays on Python
+            reference = types.MethodType(Sender.encode, self)
+            tx = compiled.Tx(tables, self._counters, self, can.Message, reference)
+            self.encode = tx.encode  # type: ignore[method-assign]
+            self.kernel = "c"
 
     def last_counter(self, frame_type: type[Frame]) -> int:
         """The counter used by the last frame of this type (-1 before the first)."""
@@ -655,25 +806,63 @@ class Receiver:
         *,
         max_counter_gap: int = 1,
         oracle: bool = False,
+        kernel: str | None = None,
     ) -> None:
         self.contract = c = contract_ or contract()
         self.node = node
+        self._rx: Any = None
         self.max_counter_gap = max_counter_gap
         self._own = c.sent_by(node)
         self._last: dict[int, int] = {}
         self.counts: dict[Check, int] = dict.fromkeys(Check, 0)
         # Per accepted id: (DLC, data ID, shift of the data-ID byte after bytes 1.., decode fn).
         self._plans: dict[int, tuple[int, int, int, Callable[[int, int], Frame]]] = {}
+        compiled = _kernel_module(kernel, oracle)
+        tables: list[tuple[Any, ...]] = []
         for m in c.db.messages:
             fid = int(m.frame_id)
             if fid in self._own:
                 continue
             t = c.type_by_name.get(m.name)
             decode = _no_frame_type(m.name)
+            codec = None
             if t is not None:
-                codec = c.codecs.get(t)
-                decode = codec.unpack if codec is not None and not oracle else _oracle_decode(c, t)
+                codec = c.codecs.get(t) if not oracle else None
+                decode = codec.unpack if codec is not None else _oracle_decode(c, t)
             self._plans[fid] = (int(m.length), c.data_id[fid], 8 * (m.length - 1), decode)
+            if compiled is not None:
+                tables.append((t or object, fid, codec, decode))
+        #: The codec this receiver runs, ``"c"`` or ``"python"`` (as ``Sender.kernel``).
+        self.kernel = "python"
+        if compiled is not None:
+            try:
+                plans = tuple(_plan_table(c, *args) for args in tables)
+            except Unsupported:
+                return  # a message C cannot hold at all: this receiver stays on Python
+            self._rx = compiled.Rx(
+                plans,
+                frozenset(self._own),
+                self._last,
+                self.counts,
+                tuple(Check),
+                max_counter_gap,
+                Received,
+                _descriptors(Received),
+                types.MethodType(Receiver.receive, self),
+            )
+            self.receive = self._rx.receive  # type: ignore[method-assign]
+            self.kernel = "c"
+
+    @property
+    def max_counter_gap(self) -> int:
+        """The largest counter step still accepted (see the class doc)."""
+        return self._max_counter_gap
+
+    @max_counter_gap.setter
+    def max_counter_gap(self, gap: int) -> None:
+        if self._rx is not None:
+            self._rx.max_gap = gap
+        self._max_counter_gap = gap
 
     @property
     def rejected(self) -> int:
@@ -719,7 +908,7 @@ class Receiver:
             gap = (counter - last) & 0xF
             if gap == 0:
                 return self._result(Check.REPEATED_COUNTER, msg)
-            if gap > self.max_counter_gap:
+            if gap > self._max_counter_gap:
                 return self._result(Check.SKIPPED_COUNTER, msg, lost=gap - 1)
             lost = gap - 1
         try:

@@ -86,6 +86,9 @@ class HostInfo:
     #: Which plant step the emulator ran, ``"c"`` or ``"python"`` (firmware_emulator.plant);
     #: None with no emulator (a real hand) and in reports from before the compiled plant.
     plant_kernel: str | None = None
+    #: Which frame codec host and emulator ran, ``"c"`` or ``"python"`` (hil_bench.bus.codec);
+    #: None in reports from before the compiled codec.
+    codec_kernel: str | None = None
 
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> HostInfo:
@@ -97,6 +100,7 @@ class HostInfo:
             list(doc["notes"]),
             RealtimeInfo(**rt) if rt is not None else RealtimeInfo(),
             doc.get("plant_kernel"),
+            doc.get("codec_kernel"),
         )
 
 
@@ -225,6 +229,7 @@ class Report:
                 "notes": self.host.notes,
                 "realtime": self.host.realtime.to_json(),
                 "plant_kernel": self.host.plant_kernel,
+                "codec_kernel": self.host.codec_kernel,
             },
             "traffic_log": self.traffic_log,
             "replay": dataclasses.asdict(self.replay) if self.replay is not None else None,

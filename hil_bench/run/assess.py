@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_emulator.plant import PLANT_KERNEL
+from hil_bench.bus.codec import CODEC_KERNEL
 from hil_bench.checks import CheckResult
 from hil_bench.checks.switch import switch_checks, switch_metrics
 from hil_bench.checks.timing import lateness_summary, stats_us, timing_checks
@@ -216,6 +217,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
             r.realtime,
             # a child emulator inherits this install and HIL_BENCH_PLANT_KERNEL: the same kernel
             PLANT_KERNEL if r.placement != "none" else None,
+            CODEC_KERNEL,  # a child emulator inherits HIL_BENCH_CODEC_KERNEL alike
         ),
         traffic_log=r.traffic_log,
         replay=r.replay,

@@ -121,9 +121,10 @@ def test_list_exits_2_when_a_scenario_is_invalid(tmp_path):
     reason="this install has no compiled plant (no compiler here)",
 )
 def test_a_wheel_built_from_the_sdist_alone_runs_the_compiled_plant(tmp_path):
-    """Offline: the sdist of a clean copy carries ``_plantc.c``; a wheel built from the
-    unpacked sdist alone carries the compiled kernel, and its plant, imported far from the
-    checkout, runs it (issue 13: the install stays two commands)."""
+    """Offline: the sdist of a clean copy carries ``_plantc.c`` and ``_codecc.c``; a wheel
+    built from the unpacked sdist alone carries both compiled kernels, and its plant and
+    codec, imported far from the checkout, run them (issue 13: the install stays two
+    commands)."""
     dist = tmp_path / "dist"
     build_sdist = f"from setuptools import build_meta; build_meta.build_sdist({str(dist)!r})"
     _run([sys.executable, "-c", build_sdist], cwd=_clean_copy(tmp_path))
@@ -131,6 +132,7 @@ def test_a_wheel_built_from_the_sdist_alone_runs_the_compiled_plant(tmp_path):
     with tarfile.open(sdist) as tar:
         names = tar.getnames()
         assert any(n.endswith("firmware_emulator/_plantc.c") for n in names), names
+        assert any(n.endswith("hil_bench/bus/_codecc.c") for n in names), names
         tar.extractall(tmp_path / "unpacked", filter="data")
     (unpacked,) = (tmp_path / "unpacked").iterdir()
     wheels = tmp_path / "wheels"
@@ -141,12 +143,17 @@ def test_a_wheel_built_from_the_sdist_alone_runs_the_compiled_plant(tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
         assert any(n.startswith("firmware_emulator/_plantc.") and n.endswith(".so") for n in names)
+        assert any(n.startswith("hil_bench/bus/_codecc.") and n.endswith(".so") for n in names)
         zf.extractall(site)
     away = tmp_path / "elsewhere"
     away.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != "HIL_BENCH_PLANT_KERNEL"}
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_KERNEL")}
     env["PYTHONPATH"] = str(site)
-    code = "from firmware_emulator import plant; print(plant.__file__, plant.PLANT_KERNEL)"
-    where, kernel = _run([sys.executable, "-c", code], away, env).split()
+    code = (
+        "from firmware_emulator import plant; from hil_bench.bus import codec; "
+        "print(plant.__file__, plant.PLANT_KERNEL, codec.__file__, codec.CODEC_KERNEL)"
+    )
+    where, kernel, codec_where, codec_kernel = _run([sys.executable, "-c", code], away, env).split()
     assert where.startswith(str(site)), where  # the wheel's copy, not the checkout's
-    assert kernel == "c"
+    assert codec_where.startswith(str(site)), codec_where
+    assert (kernel, codec_kernel) == ("c", "c")
