@@ -51,6 +51,8 @@ static uint8_t crc8(const uint8_t *p, Py_ssize_t n)
 static uint8_t e2e_crc(uint64_t body, int length, long data_id, int counter)
 {
     uint8_t buf[8];
+    if (length < 2 || length > 8)  /* parse_plans admits 2..8 only */
+        return 0;
     for (int i = 0; i < length - 1; i++)
         buf[i] = (uint8_t)(body >> (8 * i));
     buf[length - 1] = (uint8_t)((data_id + counter) & 0xFF);
@@ -366,9 +368,11 @@ static int pack_field(Field *f, PyObject *sender, PyObject *v, uint64_t *bits)
             if (PyFloat_CheckExact(x))
                 continue;
             if (PyLong_CheckExact(x)) {
+                /* Beyond 2**53 the double is not the int, but the DBC range is within
+                 * 2**52 (codec._sig_table), so both compare outside it alike and clamp. */
                 int ovf;
-                long long ll = PyLong_AsLongLongAndOverflow(x, &ovf);
-                if (!ovf && ll <= (1LL << 53) && ll >= -(1LL << 53))
+                (void)PyLong_AsLongLongAndOverflow(x, &ovf);
+                if (!ovf)
                     continue;
             }
             return fallback_bits(f, sender, v, bits);
@@ -661,13 +665,8 @@ static PyObject *unpack_sig(Field *f, Sig *s, uint64_t x)
         raw = (raw ^ s->half) - s->half;
     if (!s->linear)
         return member(f, raw);
-    /* raw * scale + offset, then kind() unless the kind is float (codec._field_unpack) */
-    PyObject *v = PyFloat_FromDouble((double)raw * s->scale + s->offset);
-    if (v == NULL || f->kind == K_FLOAT)
-        return v;
-    PyObject *r = PyObject_CallOneArg(f->kind_obj, v);
-    Py_DECREF(v);
-    return r;
+    /* raw * scale + offset; a scaled signal is a float field (codec._field_tables) */
+    return PyFloat_FromDouble((double)raw * s->scale + s->offset);
 }
 
 static PyObject *unpack_frame(Plan *p, uint64_t x, int counter)

@@ -674,6 +674,8 @@ def _field_tables(codec_: FrameCodec, message: cantools.database.can.Message) ->
     for fm, (_, pack) in zip(codec_.spec.fields, codec_.packs, strict=True):
         code = _BIT_CODE if fm.shape == "bits" else _RULE_CODE[fm.rule]
         sigs = tuple(_sig_table(layouts[name], code) for name in fm.signals)
+        if fm.kind is not float and any(layouts[name].linear for name in fm.signals):
+            raise Unsupported(f"{message.name}.{fm.field}: a scaled signal decoded as {fm.kind}")
         kind, cache = _kind_code(fm.kind)
         out.append((fm.field, _SHAPE_CODE[fm.shape], pack, kind, fm.kind, cache, sigs))
     if len(out) > 64:

@@ -13,12 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import json
 import os
-import shutil
-import subprocess
-import sys
-import sysconfig
 from pathlib import Path
 from typing import Any
 
@@ -28,12 +23,12 @@ import pytest
 from budgets import examples
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kernel_runs import compiler_here, one_clear_line, python_with, scenario_digest
 
 from firmware_emulator.kernel_choice import CODEC_KERNEL_ENV
 from hil_bench.bus import codec
 from hil_bench.bus.e2e import crc8
 
-ROOT = Path(__file__).resolve().parents[2]
 BUILT = importlib.util.find_spec("hil_bench.bus._codecc") is not None
 needs_c = pytest.mark.skipif(not BUILT, reason="hil_bench.bus._codecc is not built here")
 SENDER_OF = {t: next(iter(codec.contract().by_name[t.MESSAGE].senders)) for t in codec.FRAME_TYPES}
@@ -379,13 +374,7 @@ def test_only_plain_slotted_dataclasses_are_filled_slot_by_slot() -> None:
 # -- the kernel choice, seen from outside ---------------------------------------------------
 
 
-def _compiler_here() -> bool:
-    cc = (sysconfig.get_config_var("CC") or "").split()
-    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
-    return bool(cc) and shutil.which(cc[0]) is not None and headers.exists()
-
-
-@pytest.mark.skipif(not _compiler_here(), reason="no C compiler or Python headers here")
+@pytest.mark.skipif(not compiler_here(), reason="no C compiler or Python headers here")
 def test_this_install_built_the_compiled_codec() -> None:
     """With a compiler the install builds the kernel (the Extension is optional, so a broken
     build would otherwise pass unnoticed), and Sender and Receiver run it unless forced off."""
@@ -397,48 +386,15 @@ def test_this_install_built_the_compiled_codec() -> None:
     assert codec.Sender("HOST", oracle=True).kernel == "python"
 
 
-_SCENARIO_DIGEST = """
-import hashlib, json, sys
-import numpy as np
-from hil_bench.bus import codec
-from hil_bench.output.trace import COL
-from hil_bench.run.runner import RunOptions, run_scenario
-from hil_bench.scenario.schema import load_scenario
-res = run_scenario(load_scenario(sys.argv[1]), RunOptions(recording=False, handle_sigint=False))
-d = res.trace.data[: res.trace.rows]
-keep = [i for name, i in COL.items() if name not in ("lateness_us", "ctrl_us", "loop_us")]
-h = hashlib.sha256(np.ascontiguousarray(d[:, keep]).tobytes())
-h.update(json.dumps(res.report.metrics, sort_keys=True).encode())
-print(json.dumps({"kernel": codec.CODEC_KERNEL, "report_kernel": res.report.host.codec_kernel,
-                  "rows": int(res.trace.rows), "digest": h.hexdigest(),
-                  "frames": [res.report.frames.sent, res.report.frames.received,
-                             res.report.frames.rejected]}))
-"""
-
-
-def _python(kernel: str, *args: str) -> subprocess.CompletedProcess[str]:
-    """This interpreter run with ``HIL_BENCH_CODEC_KERNEL=kernel`` (read at import)."""
-    env = {**os.environ, CODEC_KERNEL_ENV: kernel}
-    cmd = [sys.executable, *args]
-    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=False)
-
-
-def _digest(kernel: str) -> dict[str, Any]:
-    done = _python(kernel, "-c", _SCENARIO_DIGEST, str(ROOT / "scenarios/glass_plate_contact.yaml"))
-    assert done.returncode == 0, done.stderr
-    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    return out
-
-
 @needs_c
 @pytest.mark.slow
 @pytest.mark.crossprocess
 def test_paper_scenario_trace_and_metrics_are_the_same_with_either_codec() -> None:
     """The whole paper scenario (3 s lock-step), Python codec vs C: identical trace, report
     metrics and frame counts, and the report says which codec ran."""
-    py, c = _digest("python"), _digest("c")
-    assert (py["kernel"], py["report_kernel"]) == ("python", "python")
-    assert (c["kernel"], c["report_kernel"]) == ("c", "c")
+    py, c = scenario_digest(CODEC_KERNEL_ENV, "python"), scenario_digest(CODEC_KERNEL_ENV, "c")
+    assert (py["codec"], py["report_codec"]) == ("python", "python")
+    assert (c["codec"], c["report_codec"]) == ("c", "c")
     assert py["rows"] == c["rows"] == 3000
     assert c["frames"] == py["frames"] and c["frames"][0] > 0
     assert c["digest"] == py["digest"]
@@ -453,10 +409,7 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_codec() -> No
 )
 def test_a_bad_codec_kernel_name_is_one_clear_line(value: str, front_end: tuple[str, ...]) -> None:
     """Both console scripts (``firmware-emulator`` is ``emulator_entry:entry``)."""
-    done = _python(value, *front_end)
-    assert done.returncode == 2, done.stderr
-    assert "Traceback" not in done.stderr
-    (line,) = done.stderr.strip().splitlines()
+    line = one_clear_line(CODEC_KERNEL_ENV, value, *front_end)
     assert CODEC_KERNEL_ENV in line and "expected c, python or auto" in line
 
 
@@ -464,6 +417,6 @@ def test_a_bad_codec_kernel_name_is_one_clear_line(value: str, front_end: tuple[
 def test_the_forced_kernels_are_the_ones_that_run() -> None:
     code = "from hil_bench.bus import codec; print(codec.CODEC_KERNEL, codec.Sender('HOST').kernel)"
     for kernel, expected in [("python", "python python"), ("c", "c c"), ("auto", "c c")]:
-        done = _python(kernel, "-c", code)
+        done = python_with(CODEC_KERNEL_ENV, kernel, "-c", code)
         assert done.returncode == 0, done.stderr
         assert done.stdout.split() == expected.split(), kernel

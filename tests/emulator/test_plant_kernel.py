@@ -11,13 +11,8 @@ build still fell back, so CI cannot lose the kernel silently.
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
-import shutil
 import struct
-import subprocess
-import sys
-import sysconfig
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -25,6 +20,7 @@ from typing import Any
 import pytest
 from hypothesis import event, given, settings
 from hypothesis import strategies as hs
+from kernel_runs import compiler_here, one_clear_line, scenario_digest
 
 from firmware_emulator import plant
 from firmware_emulator.kernel_choice import PLANT_KERNEL_ENV
@@ -213,13 +209,7 @@ def test_a_long_contact_run_is_the_reference_bit_for_bit(rigid: bool) -> None:
     assert all(seen.values()), seen
 
 
-def _compiler_here() -> bool:
-    cc = (sysconfig.get_config_var("CC") or "").split()
-    headers = Path(sysconfig.get_paths()["include"]) / "Python.h"
-    return bool(cc) and shutil.which(cc[0]) is not None and headers.exists()
-
-
-@pytest.mark.skipif(not _compiler_here(), reason="no C compiler or Python headers here")
+@pytest.mark.skipif(not compiler_here(), reason="no C compiler or Python headers here")
 def test_this_install_built_the_compiled_plant() -> None:
     """With a compiler the install builds the kernel (the Extension is optional, so a broken
     build would otherwise pass unnoticed), and it is the one ``step`` runs unless forced off."""
@@ -231,37 +221,6 @@ def test_this_install_built_the_compiled_plant() -> None:
 
 # -- the kernel choice, seen from outside ---------------------------------------------------
 
-_SCENARIO_DIGEST = """
-import hashlib, json, sys
-import numpy as np
-from firmware_emulator import plant
-from firmware_emulator.kernel_choice import PLANT_KERNEL_ENV
-from hil_bench.output.trace import COL
-from hil_bench.run.runner import RunOptions, run_scenario
-from hil_bench.scenario.schema import load_scenario
-res = run_scenario(load_scenario(sys.argv[1]), RunOptions(recording=False, handle_sigint=False))
-d = res.trace.data[: res.trace.rows]
-keep = [i for name, i in COL.items() if name not in ("lateness_us", "ctrl_us", "loop_us")]
-h = hashlib.sha256(np.ascontiguousarray(d[:, keep]).tobytes())
-h.update(json.dumps(res.report.metrics, sort_keys=True).encode())
-print(json.dumps({"kernel": plant.PLANT_KERNEL, "report_kernel": res.report.host.plant_kernel,
-                  "rows": int(res.trace.rows), "digest": h.hexdigest()}))
-"""
-
-
-def _python(kernel: str, *args: str) -> subprocess.CompletedProcess[str]:
-    """This interpreter run with ``HIL_BENCH_PLANT_KERNEL=kernel`` (read at import)."""
-    env = {**os.environ, PLANT_KERNEL_ENV: kernel}
-    cmd = [sys.executable, *args]
-    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900, check=False)
-
-
-def _digest(kernel: str) -> dict[str, Any]:
-    done = _python(kernel, "-c", _SCENARIO_DIGEST, str(ROOT / "scenarios/glass_plate_contact.yaml"))
-    assert done.returncode == 0, done.stderr
-    out: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    return out
-
 
 @needs_c
 @pytest.mark.slow
@@ -269,9 +228,9 @@ def _digest(kernel: str) -> dict[str, Any]:
 def test_paper_scenario_trace_and_metrics_are_the_same_with_either_kernel() -> None:
     """The whole paper scenario (3 s lock-step), Python reference vs C: identical trace and
     report metrics (sha256 of both), and the report says which kernel ran."""
-    py, c = _digest("python"), _digest("c")
-    assert (py["kernel"], py["report_kernel"]) == ("python", "python")
-    assert (c["kernel"], c["report_kernel"]) == ("c", "c")
+    py, c = scenario_digest(PLANT_KERNEL_ENV, "python"), scenario_digest(PLANT_KERNEL_ENV, "c")
+    assert (py["plant"], py["report_plant"]) == ("python", "python")
+    assert (c["plant"], c["report_plant"]) == ("c", "c")
     assert py["rows"] == c["rows"] == 3000
     assert c["digest"] == py["digest"]
 
@@ -285,10 +244,7 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_kernel() -> N
 )
 def test_a_bad_kernel_name_is_one_clear_line(value: str, front_end: tuple[str, ...]) -> None:
     """Both console scripts (``firmware-emulator`` is ``emulator_entry:entry``)."""
-    done = _python(value, *front_end)
-    assert done.returncode == 2, done.stderr
-    assert "Traceback" not in done.stderr
-    (line,) = done.stderr.strip().splitlines()
+    line = one_clear_line(PLANT_KERNEL_ENV, value, *front_end)
     assert PLANT_KERNEL_ENV in line and "expected c, python or auto" in line
 
 
