@@ -25,7 +25,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from kernel_runs import compiler_here, one_clear_line, python_with, scenario_digest
 
-from firmware_emulator.kernel_choice import CODEC_KERNEL_ENV
+from firmware_emulator.kernel_choice import CODEC_KERNEL_ENV, PLANT_KERNEL_ENV
 from hil_bench.bus import codec
 from hil_bench.bus.e2e import crc8
 
@@ -407,10 +407,14 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_codec() -> No
     [("-m", "hil_bench", "list"), ("-m", "hil_bench.run.emulator_entry", "--help")],
     ids=["hil-bench", "firmware-emulator"],
 )
-def test_a_bad_codec_kernel_name_is_one_clear_line(value: str, front_end: tuple[str, ...]) -> None:
-    """Both console scripts (``firmware-emulator`` is ``emulator_entry:entry``)."""
-    line = one_clear_line(CODEC_KERNEL_ENV, value, *front_end)
-    assert CODEC_KERNEL_ENV in line and "expected c, python or auto" in line
+@pytest.mark.parametrize("variable", [PLANT_KERNEL_ENV, CODEC_KERNEL_ENV])
+def test_a_bad_kernel_name_is_one_clear_line(
+    variable: str, value: str, front_end: tuple[str, ...]
+) -> None:
+    """Both kernels' variables, both console scripts (``firmware-emulator`` is
+    ``emulator_entry:entry``)."""
+    line = one_clear_line(variable, value, *front_end)
+    assert variable in line and "expected c, python or auto" in line
 
 
 @needs_c

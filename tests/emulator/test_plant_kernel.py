@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 from hypothesis import event, given, settings
 from hypothesis import strategies as hs
-from kernel_runs import compiler_here, one_clear_line, scenario_digest
+from kernel_runs import compiler_here, scenario_digest
 
 from firmware_emulator import plant
 from firmware_emulator.kernel_choice import PLANT_KERNEL_ENV
@@ -235,17 +235,7 @@ def test_paper_scenario_trace_and_metrics_are_the_same_with_either_kernel() -> N
     assert c["digest"] == py["digest"]
 
 
-@pytest.mark.crossprocess
-@pytest.mark.parametrize("value", ["fortran", "C++"])
-@pytest.mark.parametrize(
-    "front_end",
-    [("-m", "hil_bench", "list"), ("-m", "hil_bench.run.emulator_entry", "--help")],
-    ids=["hil-bench", "firmware-emulator"],
-)
-def test_a_bad_kernel_name_is_one_clear_line(value: str, front_end: tuple[str, ...]) -> None:
-    """Both console scripts (``firmware-emulator`` is ``emulator_entry:entry``)."""
-    line = one_clear_line(PLANT_KERNEL_ENV, value, *front_end)
-    assert PLANT_KERNEL_ENV in line and "expected c, python or auto" in line
+# A bad HIL_BENCH_PLANT_KERNEL: tests/bus/test_codec_kernel.py, with the codec's variable.
 
 
 def test_the_marshalled_parameters_follow_the_names() -> None:
