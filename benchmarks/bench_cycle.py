@@ -6,17 +6,25 @@ Emulator side: plant step (all sub-steps; the kernel that runs, and the Python r
 beside it), sensor sample, command decode, sensor frame encode. Host side: controller
 step, command encode + send, sensor receive + decode, trace buffering. Then the whole
 lock-step loop of the paper's scenario, emulator included, as simulated seconds per wall
-second.
+second (report.json's ``timing.loop_realtime_factor``, first cycle to last), in rounds
+that alternate: in this process without writers, and as the command ``hil-bench run …
+--out`` with the traffic log and the recording on (a fresh interpreter; its whole-run
+``realtime_factor`` beside it, which also holds the set-up and the bring-up).
 Each part is timed per call with ``perf_counter_ns``; median and p99 in µs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import can
@@ -63,7 +71,9 @@ def row(name: str, us: np.ndarray) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--cycles", type=int, default=5000)
-    n = ap.parse_args().cycles
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of the whole-loop runs")
+    args = ap.parse_args()
+    n = args.cycles
     sc = load_scenario(ROOT / "scenarios" / "glass_plate_contact.yaml")
     p = PlantParams()
     rows: list[str] = []
@@ -196,11 +206,15 @@ def main() -> None:
     rows.append(row("**host per cycle (sum of its parts)**", host_sum))
 
     # -- the whole loop ------------------------------------------------------------------
-    factors = []
-    for _ in range(3):
+    bare: list[float] = []
+    with_writers: list[tuple[float, float]] = []
+    loads: list[float] = []
+    for _ in range(args.rounds):
         r = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
-        factors.append(r.report.timing.realtime_factor)
+        bare.append(r.report.timing.loop_realtime_factor or 0.0)
         loop = r.report.timing.loop_us
+        with_writers.append(command_factors())
+        loads.append(os.getloadavg()[0])
 
     print(
         f"machine: {platform.machine()}, {platform.python_implementation()} "
@@ -209,10 +223,33 @@ def main() -> None:
     print("| part | median µs | p99 µs |\n|---|---|---|")
     print("\n".join(rows))
     print(
-        f"\nlock-step loop, glass_plate_contact (3 s, emulator included, no recording): "
-        f"{', '.join(f'{f:.1f}x' for f in factors)} real time; "
-        f"host loop per cycle median {loop.p50:.0f} µs, p99 {loop.p99:.0f} µs"
+        f"\nlock-step loop, glass_plate_contact (3 s, emulator included), {args.rounds} rounds, "
+        f"load average {min(loads):.1f}–{max(loads):.1f}:\n"
+        "| loop | loop × real time | whole run × real time |\n|---|---|---|\n"
+        f"| no writers (this process) | {_xs(bare)} | |\n"
+        f"| `hil-bench run --out`: traffic log + recording | {_xs(f for f, _ in with_writers)} "
+        f"| {_xs(w for _, w in with_writers)} |\n"
+        f"no writers: host loop per cycle median {loop.p50:.0f} µs, p99 {loop.p99:.0f} µs"
     )
+
+
+def _xs(factors: Iterable[float]) -> str:
+    return ", ".join(f"{f:.1f}x" for f in factors)
+
+
+def command_factors() -> tuple[float, float]:
+    """The main-job command with both writers: (the loop's factor, the whole run's)."""
+    with tempfile.TemporaryDirectory() as out:
+        scenario = ROOT / "scenarios" / "glass_plate_contact.yaml"
+        subprocess.run(
+            [sys.executable, "-m", "hil_bench", "run", str(scenario), "-q", "--out", out],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+        )
+        (report,) = Path(out).glob("*/report.json")
+        timing = json.loads(report.read_text())["timing"]
+        return timing["loop_realtime_factor"], timing["realtime_factor"]
 
 
 if __name__ == "__main__":

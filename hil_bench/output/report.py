@@ -375,6 +375,8 @@ def summary(report: Report, run_dir: Path | None = None) -> str:
         )
     if t.realtime_factor:
         timing += f", {t.realtime_factor}x real time"
+        if t.loop_realtime_factor:
+            timing += f" (the loop alone {t.loop_realtime_factor}x)"
     lines.append(timing)
     f = report.frames
     lines.append(

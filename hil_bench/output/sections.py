@@ -94,7 +94,12 @@ class FloorReference:
 
 @dataclass(frozen=True)
 class TimingSummary:
-    """The report's ``timing``: the lateness figures are None in lock-step (no schedule)."""
+    """The report's ``timing``: the lateness figures are None in lock-step (no schedule).
+
+    Both factors are simulated seconds per wall second: ``realtime_factor`` over the run's
+    whole ``wall_s`` (from before the writers start to the stop, set-up and bring-up
+    included), ``loop_realtime_factor`` over the loop alone (first cycle to last), so that
+    a lock-step loop's speed is not hidden by the writers' and the DSP's start-up."""
 
     cycles: int
     period_us: int
@@ -107,6 +112,7 @@ class TimingSummary:
     reference: FloorReference | None
     wall_s: float
     realtime_factor: float | None
+    loop_realtime_factor: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         lat = self.lateness
@@ -126,6 +132,7 @@ class TimingSummary:
             "reference": None if self.reference is None else self.reference.to_json(),
             "wall_s": self.wall_s,
             "realtime_factor": self.realtime_factor,
+            "loop_realtime_factor": self.loop_realtime_factor,
         }
 
     @classmethod
@@ -149,6 +156,7 @@ class TimingSummary:
             FloorReference.from_json(doc["reference"]),
             doc["wall_s"],
             doc["realtime_factor"],
+            doc.get("loop_realtime_factor"),  # absent from reports written before it
         )
 
 

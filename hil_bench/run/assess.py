@@ -89,6 +89,9 @@ def _timing(sc: Scenario, r: RunRecord) -> TimingSummary:
         reference=r.reference,
         wall_s=round(r.wall_s, 3),
         realtime_factor=round(buf.rows * sc.period_us * 1e-6 / r.wall_s, 2) if r.wall_s else None,
+        loop_realtime_factor=round(buf.rows * sc.period_us * 1e3 / s.loop_ns, 2)
+        if s.loop_ns > 0
+        else None,
     )
 
 

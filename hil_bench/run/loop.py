@@ -46,6 +46,9 @@ class Samples:
 
     latency_us: list[float] = field(default_factory=list)  # answer received -> cycle woke
     rtt_us: list[float] = field(default_factory=list)  # command sent -> answer received
+    # the loop's own span on the stopwatch, first cycle's start to the last one's end: the
+    # run's wall time also holds the set-up, the bring-up and the stop
+    loop_ns: int = 0
 
 
 @dataclass
@@ -70,10 +73,17 @@ class ControlLoop:
 
     def run(self, pacer: Pacer) -> None:
         """All cycles, or until a ``Stop`` is raised."""
+        start_ns = self.stopwatch()
+        try:
+            self._cycles(pacer, self.plan.cycles)
+        finally:
+            self.samples.loop_ns = self.stopwatch() - start_ns
+        self.link.poll()  # the answers to the last command, and any status, before stopping
+
+    def _cycles(self, pacer: Pacer, n: int) -> None:
         plan, link, sup, rec, peer = self.plan, self.link, self.supervisor, self.recorder, self.peer
         rp, rv, tt, stalled = plan.ref_pos, plan.ref_vel, plan.t_s, plan.stalled
         cstate, params, dt_s, stopwatch = plan.state, plan.params, self.period_s, self.stopwatch
-        n = plan.cycles
         stepped = -1  # the last cycle the controller ran: skipped and stalled cycles do not
         for k in range(n):
             deadline, woke = pacer.wait(k)
@@ -131,7 +141,6 @@ class ControlLoop:
                 self.on_first_cycle()
             if self.progress is not None and k % 500 == 0:
                 self.progress(k, n)
-        link.poll()  # the answers to the last command, and any status, before stopping
 
     def _stalled(self, k: int, stalled: Sequence[bool]) -> None:
         """The command task is frozen; frames still arrive and are time-stamped,

@@ -89,3 +89,24 @@ def test_the_document_has_no_nan_like_the_file(tmp_path):
     doc = rep.to_json()
     assert doc["switch"]["max_jump_nmm"] is None
     json.dumps(doc, allow_nan=False)  # raises on a NaN
+
+
+def test_the_loops_own_realtime_factor_is_timed_on_the_stopwatch_from_first_cycle_to_last():
+    """A cycle reads the stopwatch four times (start, controller in, out, end): with each
+    read 50 µs after the last, a 1 ms cycle takes 200 µs, 5× real time, whatever the set-up
+    and the bring-up cost around the loop (they are in ``realtime_factor`` only)."""
+    ticks = iter(range(0, 10**12, 50_000))
+    sc = load_scenario(SC / "glass_plate_contact.yaml")
+    r = run_scenario(
+        sc,
+        RunOptions(
+            recording=False, handle_sigint=False, duration_s=1.0, stopwatch=lambda: next(ticks)
+        ),
+    )
+    t = r.report.timing
+    assert t.cycles == 1000
+    assert t.loop_realtime_factor == pytest.approx(5.0, rel=1e-3)
+    doc = json.loads(json.dumps(r.report.to_json()))
+    VALIDATOR.validate(doc)
+    assert doc["timing"]["loop_realtime_factor"] == t.loop_realtime_factor
+    assert t.realtime_factor is not None and t.realtime_factor != t.loop_realtime_factor
