@@ -54,6 +54,7 @@ class PipeSender:
         self.sent = 0  # items in the pipe or its backlog (lost ones move to ``dropped``)
         self.dropped = 0  # items refused: backlog full, or the reader gone
         self.broken = False
+        self.peak_backlog_bytes = 0  # the most that ever waited here for the pipe
         self._pending: deque[memoryview] = deque()
         self._pending_bytes = 0
         os.set_blocking(fd, False)
@@ -78,6 +79,8 @@ class PipeSender:
         self._pending_bytes += size
         self.sent += 1
         self.pump()
+        if self._pending_bytes > self.peak_backlog_bytes:
+            self.peak_backlog_bytes = self._pending_bytes
         return not self.broken
 
     def _wait_for_room(self, size: int, timeout_s: float) -> bool:
