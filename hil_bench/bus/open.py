@@ -49,11 +49,15 @@ class InProcessBus(VirtualBus):
     Its receive queue is a ``queue.SimpleQueue`` when unbounded (``rx_queue_size=0``,
     the default): the same ``put``/``get`` calls the virtual bus makes, in C, without
     ``queue.Queue``'s Python-level condition variables (≈2 µs a frame sent and received,
-    and each empty poll raises ``queue.Empty`` either way).
+    and each empty poll raises ``queue.Empty`` either way). A poll (``recv(0.0)``) of an
+    empty ``SimpleQueue`` returns at once instead (``_recv_internal``, the hook python-can
+    documents for an interface): every drain of the lock-step loop ends in one, and
+    raising and catching ``queue.Empty`` cost it more than the check.
     """
 
     def __init__(self, channel: Any = "channel-0", rx_queue_size: int = 0, **kwargs: Any):
         super().__init__(channel=channel, rx_queue_size=rx_queue_size, **kwargs)
+        self._fast: queue.SimpleQueue[can.Message] | None = None
         if rx_queue_size:
             return  # python-can's bounded queue: it drops the oldest frame when full
         fast: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
@@ -65,6 +69,14 @@ class InProcessBus(VirtualBus):
                     break
             self.channel[self.channel.index(self.queue)] = fast  # type: ignore[call-overload]
             self.queue = fast  # type: ignore[assignment]
+        self._fast = fast
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        fast = self._fast
+        if timeout == 0.0 and fast is not None and fast.empty():
+            self._check_if_open()
+            return None, False
+        return super()._recv_internal(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()

@@ -595,3 +595,19 @@ def test_in_process_bus_queue_keeps_order_wakes_a_waiting_receiver_and_detaches(
         c.send(sent[1])
         with pytest.raises(can.CanOperationError):  # python-can's bounded queue is full
             c.send(sent[2], timeout=0.001)
+
+
+def test_an_empty_poll_of_the_in_process_bus_is_none_and_of_a_closed_one_an_error():
+    """The empty poll skips ``queue.Empty``, not python-can's open check or its filters."""
+    from hil_bench.bus.open import BusSpec, open_bus
+
+    a = open_bus(BusSpec("virtual", "poll-test"))
+    b = open_bus(BusSpec("virtual", "poll-test"))
+    b.set_filters([{"can_id": 0x7FF, "can_mask": 0x7FF, "extended": False}])
+    a.send(codec.Sender("HOST").encode(codec.ActuatorCommand((1.0, 2.0))))
+    assert b.recv(0.0) is None  # filtered out in software, as by python-can
+    assert b.recv(0.0) is None  # and then empty
+    b.shutdown()
+    with pytest.raises(can.CanOperationError):
+        b.recv(0.0)
+    a.shutdown()
