@@ -214,7 +214,6 @@ class Recorder:
         self.ctrl_events: list[tuple[int, ControlEvent]] = []
         self.cycle = 0
         self.t_s = 0.0
-        self._row = [float("nan")] * len(COLUMNS)
 
     def at(self, cycle: int, t_s: float) -> None:
         """The cycle and reference time that events from now on belong to."""
@@ -288,24 +287,25 @@ class Recorder:
         fresh: bool,
         dsp_state: float,
     ) -> None:
-        """One full cycle: what was measured, computed and sent (after the host limit)."""
-        r, c = self._row, COL
-        r[c["t_s"]] = t_s
-        r[c["ref_pos1_deg"]], r[c["ref_pos2_deg"]] = ref_pos[0], ref_pos[1]
-        r[c["ref_vel1_deg_s"]], r[c["ref_vel2_deg_s"]] = ref_vel[0], ref_vel[1]
-        r[c["pos1_deg"]], r[c["pos2_deg"]] = meas.joint_deg
-        r[c["vel1_deg_s"]], r[c["vel2_deg_s"]] = out.velocity_deg_s
-        r[c["tmeas1_nmm"]], r[c["tmeas2_nmm"]] = meas.joint_torque_nmm
-        r[c["text1_nmm"]], r[c["text2_nmm"]] = out.torque_external_nmm
-        r[c["td1_nmm"]], r[c["td2_nmm"]] = out.torque_desired_nmm
-        r[c["ujoint1_nmm"]], r[c["ujoint2_nmm"]] = out.joint_nmm
-        r[c["cmd1_nmm"]], r[c["cmd2_nmm"]] = cmd_nmm
-        r[c["mode1"]], r[c["mode2"]] = float(out.modes[0]), float(out.modes[1])
-        r[c["lateness_us"]] = lateness_us
-        r[c["ctrl_us"]] = ctrl_us
-        r[c["loop_us"]] = loop_us
-        r[c["fresh"]] = 1.0 if fresh else 0.0
-        r[c["dsp_state"]] = dsp_state
+        """One full cycle: what was measured, computed and sent (after the host limit).
+
+        The row is one list in ``COLUMNS`` order, not 26 look-ups by name: this runs every
+        cycle (tests/output/test_trace_view.py checks each column by name)."""
+        q, tm = meas.joint_deg, meas.joint_torque_nmm
+        v, te, td, uj, modes = (
+            out.velocity_deg_s,
+            out.torque_external_nmm,
+            out.torque_desired_nmm,
+            out.joint_nmm,
+            out.modes,
+        )
+        r = [
+            t_s,
+            ref_pos[0], ref_pos[1], ref_vel[0], ref_vel[1],
+            q[0], q[1], v[0], v[1], tm[0], tm[1], te[0], te[1], td[0], td[1], uj[0], uj[1],
+            cmd_nmm[0], cmd_nmm[1], float(modes[0]), float(modes[1]),
+            lateness_us, ctrl_us, loop_us, 1.0 if fresh else 0.0, dsp_state,
+        ]  # fmt: skip
         self.buf.data[k] = r
         self._done(k)
 
