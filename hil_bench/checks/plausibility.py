@@ -189,21 +189,29 @@ class Monitor:
         return out
 
     def _track(self, meas: Measurement, actuator_deg: Pair) -> None:
-        for j in (0, 1):
-            t = meas.joint_torque_nmm[j]
-            if t == self._last_torque[j]:
-                self._same_torque[j] += 1
-            else:
-                self._same_torque[j] = 1
-                self._last_torque[j] = t
-            e = actuator_deg[j]
-            if self._last_enc[j] is not None and abs(e - (self._last_enc[j] or 0.0)) < (
-                0.5 * self.enc_res_deg
-            ):
-                self._same_enc[j] += 1
-            else:
-                self._same_enc[j] = 1
-                self._last_enc[j] = e
+        """Run lengths of unchanged readings; written out for both channels (every cycle)."""
+        t1, t2 = meas.joint_torque_nmm
+        same, last = self._same_torque, self._last_torque
+        if t1 == last[0]:
+            same[0] += 1
+        else:
+            same[0], last[0] = 1, t1
+        if t2 == last[1]:
+            same[1] += 1
+        else:
+            same[1], last[1] = 1, t2
+        e1, e2 = actuator_deg
+        half_count = 0.5 * self.enc_res_deg
+        same, prev = self._same_enc, self._last_enc
+        p1, p2 = prev
+        if p1 is not None and abs(e1 - p1) < half_count:
+            same[0] += 1
+        else:
+            same[0], prev[0] = 1, e1
+        if p2 is not None and abs(e2 - p2) < half_count:
+            same[1] += 1
+        else:
+            same[1], prev[1] = 1, e2
 
 
 __all__ = ["DETECTION_NAMES", "DetectionName", "Monitor", "PlausibilityParams"]
