@@ -6,9 +6,11 @@
 Each run is ``hil-bench run scenarios/glass_plate_contact.yaml -q`` in a fresh
 interpreter (``python -c``, so start-up counts), timed from inside by
 ``getrusage``: *own* is the command's process, *writer* its children (a lock-step
-run's writers: the recording and the traffic log). *loop ×* is the run's own
-``timing.realtime_factor`` (simulated s per wall s, bring-up included, with the
-recording and the traffic log on). With ``--checkout``, the runs of every checkout
+run's writers: the recording and the traffic log). *run ×* is the run's
+``timing.realtime_factor`` (simulated s per wall s of the whole run, set-up and
+bring-up included); *loop ×* the loop's own, from ``timing.loop_us``'s mean (each
+cycle's compute time, read the same way in any checkout; the recording and the
+traffic log on). With ``--checkout``, the runs of every checkout
 alternate, so a shared machine's load hits them alike; each checkout runs from
 its own source tree (``PYTHONPATH``) with this interpreter's packages.
 """
@@ -44,7 +46,7 @@ print(time.perf_counter() - t0, own.ru_utime + own.ru_stime, kids.ru_utime + kid
 """
 
 
-def one_run(checkout: Path) -> tuple[float, float, float, float]:
+def one_run(checkout: Path) -> tuple[float, float, float, float, float]:
     with tempfile.TemporaryDirectory() as out:
         env = {**os.environ, "PYTHONPATH": str(checkout)}
         scenario = checkout / "scenarios" / "glass_plate_contact.yaml"
@@ -59,8 +61,9 @@ def one_run(checkout: Path) -> tuple[float, float, float, float]:
         )
         wall_s, own_s, writer_s = map(float, done.stdout.split()[-3:])
         (report,) = Path(out).glob("*/report.json")
-        factor = json.loads(report.read_text())["timing"]["realtime_factor"]
-        return wall_s, own_s, writer_s, factor
+        timing = json.loads(report.read_text())["timing"]
+        loop = timing["period_us"] / timing["loop_us"]["mean"]
+        return wall_s, own_s, writer_s, timing["realtime_factor"], loop
 
 
 def main() -> int:
@@ -70,16 +73,17 @@ def main() -> int:
     a = ap.parse_args()
     checkouts = [ROOT, *(c.resolve() for c in a.checkout)]
     print(
-        "| checkout | wall s | own CPU s | writer CPU s | loop × real time | load avg |\n"
-        "|---|---|---|---|---|---|"
+        "| checkout | wall s | own CPU s | writer CPU s | run × real time | loop × | load avg |\n"
+        "|---|---|---|---|---|---|---|"
     )
     for _ in range(a.runs):
         for c in checkouts:
-            wall_s, own_s, writer_s, factor = one_run(c)
+            wall_s, own_s, writer_s, factor, loop = one_run(c)
             load = os.getloadavg()[0]
             print(
                 f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {factor:.1f} "
-                f"| {load:.1f} |"
+                f"| {loop:.1f} | {load:.1f} |",
+                flush=True,
             )
     return 0
 
