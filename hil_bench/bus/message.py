@@ -18,7 +18,9 @@ def copy_message(
 
     New ``data`` sets the DLC to its length. Not re-checked (``check=False``): the
     copy is the frame that was on the bus. Keyword arguments, no dict of fields: the
-    in-process bus copies every frame once per receiver.
+    in-process bus copies every frame once per receiver. The data is copied once, into
+    a new ``bytearray``, which ``can.Message`` keeps as it is (from ``bytes`` it would
+    copy it again).
     """
     return can.Message(
         timestamp=msg.timestamp if timestamp is None else timestamp,
@@ -28,7 +30,7 @@ def copy_message(
         is_error_frame=msg.is_error_frame,
         channel=msg.channel if channel is None else channel,
         dlc=msg.dlc if data is None else len(data),
-        data=bytes(msg.data if data is None else data),
+        data=bytearray(msg.data if data is None else data),
         is_fd=msg.is_fd,
         is_rx=msg.is_rx if is_rx is None else is_rx,
         bitrate_switch=msg.bitrate_switch,
