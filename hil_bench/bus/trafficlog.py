@@ -85,7 +85,9 @@ class WireTimeline:
 
     def flush(self) -> list[_Item]:
         """Place the pending frames: arbitration order, one after the other."""
-        group = sorted(self._pending, key=lambda it: it[0].arbitration_id)  # stable
+        group = self._pending
+        if len(group) > 1:  # most groups are one frame: nothing to order
+            group = sorted(group, key=lambda it: it[0].arbitration_id)  # stable
         self._pending = []
         out: list[_Item] = []
         for msg, is_rx, t_s in group:
@@ -97,11 +99,24 @@ class WireTimeline:
 
 
 class _LogFile:
-    """The writing side, wherever it runs (the log's thread, or its writer process)."""
+    """The writing side, wherever it runs (the log's thread, or its writer process).
 
-    def __init__(self, path: Path, epoch_s: float, channel: str, wire_bitrate: int | None):
+    ``owned``: the messages are this writer's own (made from the pipe's fields in the
+    writer process), so each is stamped with its log time and channel in place; a
+    thread's are the loop's, and copied."""
+
+    def __init__(
+        self,
+        path: Path,
+        epoch_s: float,
+        channel: str,
+        wire_bitrate: int | None,
+        *,
+        owned: bool = False,
+    ):
         self.path = path
         self.epoch_s = epoch_s
+        self.owned = owned
         self.error: BaseException | None = None  # the first write failure, for the report
         self._writer: can.io.generic.MessageWriter | None = None
         self.set_bus(channel, wire_bitrate)
@@ -128,11 +143,17 @@ class _LogFile:
             if self._writer is None:
                 return  # a write failed (disk full?): the rest would fail too
             try:
-                self._writer.on_message_received(
-                    copy_message(
+                if self.owned:
+                    msg.timestamp, msg.channel, msg.is_rx = (
+                        self.epoch_s + t_s,
+                        self._log_channel,
+                        is_rx,
+                    )
+                else:
+                    msg = copy_message(
                         msg, timestamp=self.epoch_s + t_s, channel=self._log_channel, is_rx=is_rx
                     )
-                )
+                self._writer.on_message_received(msg)
             except OSError as exc:  # disk full, I/O error: stop writing, the report says so
                 self.error = self.error or exc
                 self._stop_writer()
@@ -175,7 +196,7 @@ def _write_log(
     items: Iterator[Any], path: Path, epoch_s: float, channel: str, wire_bitrate: int | None
 ) -> str | None:
     """The writer process (``TrafficLog(process=True)``): frame batches and bus changes."""
-    log = _LogFile(path, epoch_s, channel, wire_bitrate)
+    log = _LogFile(path, epoch_s, channel, wire_bitrate, owned=True)
     for kind, payload in items:
         if kind == "bus":
             log.set_bus(*payload)
