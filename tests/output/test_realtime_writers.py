@@ -121,48 +121,70 @@ def test_a_lockstep_recording_waits_for_a_stalled_writer_and_loses_nothing(
     assert per_entity == 100 * batches
 
 
-def test_lockstep_writers_slow_to_start_never_hold_up_the_loop(tmp_path: Path, monkeypatch) -> None:
+_SLOW_WRITERS = """
+import json, os, sys
+from pathlib import Path
+from hil_bench.bus import spool, trafficlog
+from hil_bench.output import trace
+from hil_bench.run.runner import RunOptions, Runner
+from hil_bench.scenario.schema import load_scenario
+
+gate_r, gate_w = os.pipe()
+
+def gated(target):
+    def run(items, *args):
+        os.read(gate_r, 1)  # in the forked writer: nothing read until the loop is done
+        return target(items, *args)
+    return run
+
+spool.PIPE_BYTES = 1 << 16
+trace._write_recording = gated(trace._write_recording)
+trafficlog._write_log = gated(trafficlog._write_log)
+
+def on_phase(name):
+    if name == "stopping":  # the loop has ended: let both writers start
+        os.write(gate_w, b"go")
+
+out = Path(sys.argv[2])
+runner = Runner(load_scenario(sys.argv[1]), RunOptions(out_dir=out, on_phase=on_phase))
+rep = runner.run().report
+senders = [runner.trace._writer.sender, runner.canlog._proc.sender]
+print(json.dumps({
+    "lockstep": runner.lockstep,
+    "peak": [s.peak_backlog_bytes for s in senders],
+    "waits": [s.waits for s in senders],
+    "dropped": [s.dropped for s in senders],
+    "passed": rep.passed,
+    "recording_error": rep.recording_error,
+    "artifact_errors": list(rep.artifact_errors),
+    "frames": rep.frames.sent + rep.frames.received,
+    "logged": len((out / "traffic.log").read_text().splitlines()),
+}))
+"""
+
+
+def test_lockstep_writers_slow_to_start_never_hold_up_the_loop(tmp_path: Path) -> None:
     """The forked writers start slowly (the recording's imports rerun): here neither reads
     a byte until the loop has ended. Through pipes of the default 64 KiB (where the 1 MiB
     ``F_SETPIPE_SZ`` is refused) a 3 s run's rows and frames wait in the loop's bounded
     backlog and are handed over as the writers catch up: the loop never waits on them,
-    and the run still ends with every row and frame written."""
-    from hil_bench.bus import spool, trafficlog
-    from hil_bench.output import trace as trace_mod
-    from hil_bench.run.runner import Runner
+    and the run still ends with every row and frame written. In a fresh interpreter: the
+    writers are forked only from a process with no other thread."""
+    import json
+    import subprocess
+    import sys
 
-    gate_r, gate_w = os.pipe()
-
-    def gated(target):  # type: ignore[no-untyped-def]
-        def run(items, *args):  # type: ignore[no-untyped-def]
-            os.read(gate_r, 1)  # in the forked writer: nothing read until the loop is done
-            return target(items, *args)
-
-        return run
-
-    monkeypatch.setattr(spool, "PIPE_BYTES", 1 << 16)
-    monkeypatch.setattr(trace_mod, "_write_recording", gated(trace_mod._write_recording))
-    monkeypatch.setattr(trafficlog, "_write_log", gated(trafficlog._write_log))
-
-    def on_phase(name: str) -> None:
-        if name == "stopping":  # the loop has ended: let both writers start
-            os.write(gate_w, b"go")
-
-    runner = Runner(
-        load_scenario(PAPER),
-        RunOptions(out_dir=tmp_path / "run", handle_sigint=False, on_phase=on_phase),
+    done = subprocess.run(
+        [sys.executable, "-c", _SLOW_WRITERS, str(PAPER), str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
     )
-    assert runner.lockstep
-    result = runner.run()
-    os.close(gate_r)
-    os.close(gate_w)
-    assert runner.trace is not None and runner.canlog is not None
-    senders = [runner.trace._writer.sender, runner.canlog._proc.sender]  # type: ignore[union-attr]
-    assert all(s.peak_backlog_bytes > 1 << 16 for s in senders)  # the pipes were full
-    assert [s.waits for s in senders] == [0, 0]
-    assert [s.dropped for s in senders] == [0, 0]
-    rep = result.report
-    assert rep.passed and rep.recording_error is None and not rep.artifact_errors
-    frames = rep.frames
-    logged = (tmp_path / "run" / "traffic.log").read_text().splitlines()
-    assert len(logged) == frames.sent + frames.received
+    got = json.loads(done.stdout.splitlines()[-1])
+    assert got["lockstep"]
+    assert all(peak > 1 << 16 for peak in got["peak"])  # the pipes were full
+    assert got["waits"] == [0, 0]
+    assert got["dropped"] == [0, 0]
+    assert got["passed"] and got["recording_error"] is None and not got["artifact_errors"]
+    assert got["logged"] == got["frames"]
