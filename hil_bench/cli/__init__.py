@@ -33,6 +33,25 @@ COMMANDS = {
     "identify": ("hil_bench.cli.identify", "identify"),
     "twin": ("hil_bench.cli.twin", "twin"),
 }
+#: Commands that run their jobs on a local worker pool unless told otherwise.
+POOL_COMMANDS = frozenset({"sweep", "compare"})
+
+
+def wants_pool(args: list[str]) -> bool:
+    """Whether ``POOL_COMMANDS``' ``args`` will start a local pool, read before click does.
+
+    Only a hint: a wrong yes costs the fork server's start on the other core, a wrong no
+    leaves the pool to start it later. No pool for help, Dask, or one worker.
+    """
+    if any(a in ("-h", "--help") or a.split("=")[0] == "--dask" for a in args):
+        return False
+    workers = None
+    for a, value in zip(args, [*args[1:], ""], strict=True):
+        if a == "--workers":
+            workers = value
+        elif a.startswith("--workers="):
+            workers = a.partition("=")[2]
+    return workers != "1" if workers is not None else (os.cpu_count() or 1) > 1
 
 
 class LazyGroup(click.Group):
@@ -48,6 +67,12 @@ class LazyGroup(click.Group):
     def resolve_command(
         self, ctx: click.Context, args: list[str]
     ) -> tuple[str | None, click.Command | None, list[str]]:
+        if args and args[0] in POOL_COMMANDS and wants_pool(args[1:]):
+            # the server imports the bench on the other core while this process
+            # imports the command: a pool's start leaves the critical path
+            from hil_bench.experiments.pool import start_server
+
+            start_server()
         name, cmd, rest = super().resolve_command(ctx, args)
         LazyGroup.invoked = name
         return name, cmd, rest

@@ -21,8 +21,8 @@ the scenario's *text*, not its path, so a worker needs only the installed
 package, not the caller's file system. Three ways to run them, all giving the
 same records: serially in this process; on local processes
 (``concurrent.futures.ProcessPoolExecutor`` on a fork server preloaded with
-this module, ``pool_context``; each worker loads the scenario itself); or on a
-Dask cluster (``dask.distributed.Client``).
+this module, ``hil_bench.experiments.pool``; each worker loads the scenario
+itself); or on a Dask cluster (``dask.distributed.Client``).
 Lock-step runs are bit-for-bit repeatable, and a record holds only what the run
 determines (no wall-clock times), so records can be compared for equality; the
 ``trace_sha256`` of a record hashes the whole trace except its timing columns.
@@ -70,7 +70,6 @@ import importlib
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Iterator, Sequence
@@ -84,6 +83,7 @@ import yaml
 
 from hil_bench.bus.isolation import children_shielded, die_with_parent
 from hil_bench.core.yamlsource import YamlSourceError, load_value
+from hil_bench.experiments.pool import pool_context
 from hil_bench.output.sections import FaultSeen, SwitchSummary
 from hil_bench.output.trace import COL, COLUMNS, RerunTrace, TraceBuffer
 from hil_bench.run.runner import RunOptions, RunResult, SetupError, run_scenario
@@ -495,21 +495,6 @@ def execute(
     return sorted(records, key=lambda r: int(r["index"]))
 
 
-def pool_context() -> multiprocessing.context.BaseContext:
-    """Workers forked from a fork server that has imported the bench once.
-
-    With ``spawn`` every worker re-imported numpy, cantools, python-can, pydantic and
-    the bench (0.8-2.6 s a pool here); a fork server preloaded with this module
-    forks workers that start with all of it, and without the parent's threads
-    (which plain ``fork`` would copy mid-state). ``spawn`` where there is no fork server.
-    """
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("spawn")
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload([__name__])
-    return ctx
-
-
 def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
     """On an interrupt: drop what is pending and end the running jobs now.
 
@@ -713,6 +698,8 @@ def run_sweep(
     todo = [s for s in specs if s.index not in done]
     records = list(done.values())
     fh = jsonl.open("a", encoding="utf-8") if jsonl is not None else None
+    # Once fewer runs are left than workers, a core is idle: the figure's imports go there.
+    tail_at = len(done) + max(len(todo) - (workers or default_workers()) + 1, 1)
 
     def on_result(rec: dict[str, Any]) -> None:
         records.append(rec)
@@ -721,6 +708,8 @@ def run_sweep(
             fh.flush()
         if progress is not None:
             progress(len(records), len(specs), rec)
+        if out_dir is not None and len(records) == tail_at:
+            from hil_bench.output import plots  # noqa: F401 - imported while the last runs end
 
     interrupted = False
     try:

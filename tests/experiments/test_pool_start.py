@@ -1,0 +1,118 @@
+"""The sweep's pool starts early: its fork server before the command's imports, the
+figure's imports while the last runs end. Each checked by the order of events, in a
+fresh interpreter (this one has imported everything already)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil_bench.cli import wants_pool
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "glass_plate_contact.yaml"
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["x.yaml", "--grid", "a=1,2", "--workers", "2"], True),
+        (["x.yaml", "--workers=3"], True),
+        (["x.yaml", "--workers", "1"], False),
+        (["x.yaml", "--workers=1"], False),
+        (["x.yaml", "--help"], False),
+        (["-h"], False),
+        (["x.yaml", "--dask", "local"], False),
+        (["x.yaml", "--dask=tcp://h:8786"], False),
+        (["x.yaml", "--grid", "controller.gains.kfi_per_sample=1"], True),  # cores > 1
+    ],
+)
+def test_wants_pool_reads_the_options_that_decide(
+    args: list[str], expected: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    assert wants_pool(args) is expected
+
+
+def test_one_core_and_no_workers_option_is_serial(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("os.cpu_count", lambda: 1)
+    assert not wants_pool(["x.yaml", "--grid", "a=1,2"])
+    assert wants_pool(["x.yaml", "--grid", "a=1,2", "--workers", "2"])
+
+
+# Records, at the fork server's start, whether the command's module was imported yet.
+EARLY_SERVER = """
+import json, sys
+from multiprocessing import forkserver
+from hil_bench import cli
+from hil_bench.experiments import pool
+seen = []
+start = pool.start_server
+def spy():
+    seen.append("hil_bench.cli.sweep" in sys.modules)
+    start()
+pool.start_server = spy
+code = cli.run_main(sys.argv[1:])
+print(json.dumps({"code": code, "seen": seen, "pid": forkserver._forkserver._forkserver_pid}))
+"""
+
+
+def _early(*args: str) -> dict[str, object]:
+    proc = subprocess.run(
+        [sys.executable, "-c", EARLY_SERVER, *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return dict(json.loads(proc.stdout.splitlines()[-1]))
+
+
+@pytest.mark.crossprocess
+def test_the_fork_server_starts_before_the_sweep_command_is_imported(tmp_path: Path) -> None:
+    # a bad grid exits 2 after the command's import: the server had started before it
+    out = _early("sweep", str(PAPER), "--grid", "nokey", "--workers", "2", "--out", str(tmp_path))
+    assert out["code"] == 2
+    assert out["seen"] == [False]
+    assert out["pid"] is not None
+
+
+@pytest.mark.crossprocess
+def test_no_fork_server_for_help_or_one_worker(tmp_path: Path) -> None:
+    for args in (["--help"], [str(PAPER), "--grid", "nokey", "--workers", "1"]):
+        out = _early("sweep", *args)
+        assert out["seen"] == [], args
+        assert out["pid"] is None, args
+
+
+# Whether the figure's module was imported when each record came in.
+TAIL_IMPORT = """
+import json, sys
+from pathlib import Path
+from hil_bench.experiments.sweep import parse_grid, run_sweep
+paper, out = Path(sys.argv[1]), Path(sys.argv[2])
+seen = []
+def progress(done, total, rec):
+    seen.append("hil_bench.output.plots" in sys.modules)
+short = ("duration_s=0.05", "expect={}")
+run_sweep(paper, parse_grid(["seed=1:4:4"]), base_overrides=short, out_dir=out, workers=2,
+          progress=progress)
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.crossprocess
+def test_the_figure_is_imported_once_a_core_is_idle(tmp_path: Path) -> None:
+    """4 runs on 2 workers: after the 3rd record only one run is left, so a core is free
+    (the module is imported after that record's progress line)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", TAIL_IMPORT, str(PAPER), str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1]) == [False, False, False, True]
+    assert (tmp_path / "sweep.png").exists()
