@@ -8,6 +8,7 @@ unit, from the declared parameters, never with raw key paths.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.ticker import LogFormatterSciNotation
 
 from hil_bench.output.trace import TraceBuffer
 
@@ -54,6 +56,9 @@ def _save(fig: Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=PNG_DPI)
+    # The layout is in figure fractions, done by that draw: kept, not computed again for
+    # each copy (it was half of a stability map's cost).
+    fig.set_layout_engine("none")
     with rc_context({"svg.fonttype": "none"}):  # text stays text: searchable, editable
         for suffix in VECTOR_FORMATS:
             fig.savefig(path.with_suffix(suffix))
@@ -220,6 +225,32 @@ def _edges(values: Sequence[float], log: bool) -> Array:
     return np.concatenate([[2 * v[0] - mids[0]], mids, [2 * v[-1] - mids[-1]]])
 
 
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+class PlainLogFormatter(LogFormatterSciNotation):
+    """A log axis's tick labels in plain text (``10⁻²``, ``2×10⁻¹``), not mathtext.
+
+    Parsing the mathtext labels was a third of drawing a stability map.
+    """
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        label = super().__call__(x, pos)
+        m = re.fullmatch(r"\$\\mathdefault\{(.*)\}\$", label)
+        if m is None:
+            return label
+        body = m.group(1).replace(r"\times", "×")
+        return re.sub(r"\^\{(-?\d+)\}", lambda e: e.group(1).translate(_SUPERSCRIPT), body)
+
+
+def _log_scale(ax: Axes, which: str) -> None:
+    """A log scale on ``ax``'s ``which`` axis ("x" or "y"), labelled by ``PlainLogFormatter``."""
+    getattr(ax, f"set_{which}scale")("log")
+    axis = getattr(ax, f"{which}axis")
+    axis.set_major_formatter(PlainLogFormatter())
+    axis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False))
+
+
 def _axis_coords(axis: Axis) -> tuple[Array, bool, list[str] | None]:
     """Cell edges, log scale?, categorical tick labels."""
     numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in axis.values)
@@ -281,7 +312,7 @@ def sweep_figure(result: SweepResult, path: Path) -> Path | None:
                 grid[0, i] = names.index(r["verdict"])
         _verdict_cells(ax, xe, [0, 1], grid, cmap)
         if log:
-            ax.set_xscale("log")
+            _log_scale(ax, "x")
         if cats is not None:
             ax.set_xticks(range(len(cats)), cats)
         ax.set_yticks([])
@@ -314,9 +345,9 @@ def sweep_figure(result: SweepResult, path: Path) -> Path | None:
                 labels[(ix, iy)] = VERDICT_STYLE[r["verdict"]][1]
         _verdict_cells(ax, xe, ye, grid, cmap)
         if xlog:
-            ax.set_xscale("log")
+            _log_scale(ax, "x")
         if ylog:
-            ax.set_yscale("log")
+            _log_scale(ax, "y")
         if xcats is not None:
             ax.set_xticks(range(len(xcats)), xcats)
         if ycats is not None:
