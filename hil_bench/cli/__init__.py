@@ -33,8 +33,9 @@ COMMANDS = {
     "identify": ("hil_bench.cli.identify", "identify"),
     "twin": ("hil_bench.cli.twin", "twin"),
 }
-#: Commands that run their jobs on a local worker pool unless told otherwise.
-POOL_COMMANDS = frozenset({"sweep", "compare"})
+#: Commands whose local worker pool forks from a fork server (``sweep`` forks its own
+#: process instead: it records nothing and has no bus).
+POOL_COMMANDS = frozenset({"compare"})
 
 
 def wants_pool(args: list[str]) -> bool:

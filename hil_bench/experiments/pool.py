@@ -1,14 +1,17 @@
-"""The local worker pool's processes: forked from a fork server that has imported the bench.
+"""The local worker pool's processes: copies of a process that has imported the bench.
 
 Light on purpose (the standard library and ``hil_bench.bus.isolation`` only): the
-command line starts the fork server (``start_server``) before it imports the command,
-so the server's imports, the largest part of a pool's start, run on the other core
-while this process does its own.
+command line starts the fork server (``start_server``) before it imports a command
+that will need it (``compare``), so the server's imports, the largest part of a
+pool's start, run on the other core while this process does its own.
 """
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
+import sys
+import threading
 from multiprocessing.context import BaseContext
 
 from hil_bench.bus.isolation import children_shielded
@@ -19,15 +22,26 @@ from hil_bench.bus.isolation import children_shielded
 PRELOAD = ("hil_bench.experiments.sweep", "numpy.random", "numpy.ma")
 
 
-def pool_context() -> BaseContext:
-    """Workers forked from a fork server that has imported the bench once.
+def pool_context(*, fork: bool = False) -> BaseContext:
+    """Workers forked from this process (``fork``) or from a fork server that has imported
+    the bench once.
 
     With ``spawn`` every worker re-imported numpy, cantools, python-can, pydantic and
     the bench (0.8-2.6 s a pool here); a fork server preloaded with ``PRELOAD``
     forks workers that start with all of it, and without the parent's threads
-    (which plain ``fork`` would copy mid-state). ``spawn`` where there is no fork server.
+    (which plain ``fork`` would copy mid-state). ``fork``: the caller says its process
+    holds nothing a copy must not inherit (no recording, no bus); it is then forked
+    directly while it has no other thread, so that no second interpreter imports the
+    bench at all (≈0.7 s of CPU a pool). ``spawn`` where there is neither.
     """
-    if "forkserver" not in multiprocessing.get_all_start_methods():
+    methods = multiprocessing.get_all_start_methods()
+    if fork and "fork" in methods and threading.active_count() == 1:
+        for name in PRELOAD:
+            importlib.import_module(name)
+        sys.stdout.flush()  # else each copy would write what is buffered again as it ends
+        sys.stderr.flush()
+        return multiprocessing.get_context("fork")
+    if "forkserver" not in methods:
         return multiprocessing.get_context("spawn")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(list(PRELOAD))

@@ -20,9 +20,10 @@ validated like a scenario file before anything runs.
 the scenario's *text*, not its path, so a worker needs only the installed
 package, not the caller's file system. Three ways to run them, all giving the
 same records: serially in this process; on local processes
-(``concurrent.futures.ProcessPoolExecutor`` on a fork server preloaded with
-this module, ``hil_bench.experiments.pool``; each worker loads the scenario
-itself); or on a Dask cluster (``dask.distributed.Client``).
+(``concurrent.futures.ProcessPoolExecutor``, its workers forked from the sweep's
+own process or from a fork server preloaded with this module,
+``hil_bench.experiments.pool``; each worker loads the scenario itself); or on a Dask
+cluster (``dask.distributed.Client``).
 Lock-step runs are bit-for-bit repeatable, and a record holds only what the run
 determines (no wall-clock times), so records can be compared for equality; the
 ``trace_sha256`` of a record hashes the whole trace except its timing columns.
@@ -463,14 +464,17 @@ def execute(
     workers: int | None = None,
     dask: str | None = None,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    fork: bool = False,
 ) -> list[dict[str, Any]]:
     """Run ``specs``; ``on_result`` sees each record as it finishes; returns them by index.
 
     ``dask``: a scheduler address, or ``"local"`` for a ``LocalCluster`` of two
     worker processes on loopback. Otherwise ``workers`` local processes (default:
     the number of cores); 1 (or a single job) runs serially in this process.
-    On ``KeyboardInterrupt`` pending jobs are cancelled and the interrupt is
-    re-raised; the records already passed to ``on_result`` are the ones kept.
+    ``fork``: nothing in this process (a recording, a bus) keeps its copies from being
+    the workers (``pool_context``). On ``KeyboardInterrupt`` pending jobs are cancelled
+    and the interrupt is re-raised; the records already passed to ``on_result`` are the
+    ones kept.
     """
     records: list[dict[str, Any]] = []
 
@@ -490,7 +494,7 @@ def execute(
             for spec in specs:
                 take(run_job(spec))
         else:
-            for rec in _execute_processes(specs, min(n, len(specs))):
+            for rec in _execute_processes(specs, min(n, len(specs)), fork=fork):
                 take(rec)
     return sorted(records, key=lambda r: int(r["index"]))
 
@@ -509,11 +513,14 @@ def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
         proc.join()
 
 
-def _execute_processes(specs: Sequence[JobSpec], workers: int) -> Iterator[dict[str, Any]]:
+def _execute_processes(
+    specs: Sequence[JobSpec], workers: int, *, fork: bool = False
+) -> Iterator[dict[str, Any]]:
     """Run ``specs`` on a pool of ``workers`` processes (from ``pool_context``).
 
     A terminal's Ctrl-C reaches the whole process group. The fork server (an interpreter
-    this process execs) and the workers it forks are started with SIGINT blocked
+    this process execs) and the workers forked from it or from this process (``fork``)
+    are started with SIGINT blocked
     (``children_shielded``): none of them can die of it, or print a traceback, while it
     starts. This process handles the Ctrl-C (in its main thread, wherever it lands) and
     stops the pool.
@@ -522,7 +529,7 @@ def _execute_processes(specs: Sequence[JobSpec], workers: int) -> Iterator[dict[
     try:
         with children_shielded():
             pool = cf.ProcessPoolExecutor(
-                max_workers=workers, mp_context=pool_context(), initializer=_worker_init
+                max_workers=workers, mp_context=pool_context(fork=fork), initializer=_worker_init
             )
             futures = [pool.submit(run_job, s) for s in specs]
         for fut in cf.as_completed(futures):
@@ -713,7 +720,8 @@ def run_sweep(
 
     interrupted = False
     try:
-        execute(todo, workers=workers, dask=dask, on_result=on_result)
+        # nothing in this process is recording or on a bus: its workers may be its copies
+        execute(todo, workers=workers, dask=dask, on_result=on_result, fork=True)
     except KeyboardInterrupt:
         interrupted = True
     finally:

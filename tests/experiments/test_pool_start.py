@@ -1,6 +1,7 @@
-"""The sweep's pool starts early: its fork server before the command's imports, the
-figure's imports while the last runs end. Each checked by the order of events, in a
-fresh interpreter (this one has imported everything already)."""
+"""Worker pools start cheaply: a sweep forks its own process, compare's fork server starts
+before the command's imports, a sweep's figure is imported while the last runs end.
+Each checked by the order of events, in a fresh interpreter (this one has imported
+everything already)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from hil_bench.cli import wants_pool
+from hil_bench.experiments.sweep import execute, parse_grid, prepare_sweep, run_sweep
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "glass_plate_contact.yaml"
 
@@ -52,7 +54,7 @@ from hil_bench.experiments import pool
 seen = []
 start = pool.start_server
 def spy():
-    seen.append("hil_bench.cli.sweep" in sys.modules)
+    seen.append("hil_bench.cli.compare" in sys.modules)
     start()
 pool.start_server = spy
 code = cli.run_main(sys.argv[1:])
@@ -71,25 +73,31 @@ def _early(*args: str) -> dict[str, object]:
 
 
 @pytest.mark.crossprocess
-def test_the_fork_server_starts_before_the_sweep_command_is_imported(tmp_path: Path) -> None:
-    # a bad grid exits 2 after the command's import: the server had started before it
-    out = _early("sweep", str(PAPER), "--grid", "nokey", "--workers", "2", "--out", str(tmp_path))
+def test_the_fork_server_starts_before_the_compare_command_is_imported(tmp_path: Path) -> None:
+    # a missing file exits 2 after the command's import: the server had started before it
+    out = _early("compare", str(tmp_path / "none.yaml"), "--workers", "2")
     assert out["code"] == 2
     assert out["seen"] == [False]
     assert out["pid"] is not None
 
 
 @pytest.mark.crossprocess
-def test_no_fork_server_for_help_or_one_worker(tmp_path: Path) -> None:
-    for args in (["--help"], [str(PAPER), "--grid", "nokey", "--workers", "1"]):
-        out = _early("sweep", *args)
+def test_no_fork_server_for_help_one_worker_or_a_sweep(tmp_path: Path) -> None:
+    missing = str(tmp_path / "none.yaml")
+    for args in (
+        ["compare", "--help"],
+        ["compare", missing, "--workers", "1"],
+        ["sweep", missing, "--grid", "seed=1,2", "--workers", "2"],
+    ):
+        out = _early(*args)
         assert out["seen"] == [], args
         assert out["pid"] is None, args
 
 
-# Whether the figure's module was imported when each record came in.
+# Whether the figure's module was imported when each record came in; the fork server's pid.
 TAIL_IMPORT = """
 import json, sys
+from multiprocessing import forkserver
 from pathlib import Path
 from hil_bench.experiments.sweep import parse_grid, run_sweep
 paper, out = Path(sys.argv[1]), Path(sys.argv[2])
@@ -99,7 +107,7 @@ def progress(done, total, rec):
 short = ("duration_s=0.05", "expect={}")
 run_sweep(paper, parse_grid(["seed=1:4:4"]), base_overrides=short, out_dir=out, workers=2,
           progress=progress)
-print(json.dumps(seen))
+print(json.dumps([seen, forkserver._forkserver._forkserver_pid]))
 """
 
 
@@ -114,5 +122,15 @@ def test_the_figure_is_imported_once_a_core_is_idle(tmp_path: Path) -> None:
         timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout.splitlines()[-1]) == [False, False, False, True]
+    seen, server = json.loads(proc.stdout.splitlines()[-1])
+    assert seen == [False, False, False, True]
+    assert server is None  # the workers were forked from the sweep's own process
     assert (tmp_path / "sweep.png").exists()
+
+
+def test_workers_forked_from_the_sweep_give_the_serial_records() -> None:
+    short = ("duration_s=0.3", "expect={}")
+    axes = parse_grid(["seed=1,2,3"])
+    _, specs = prepare_sweep(PAPER, axes, short)
+    forked = run_sweep(PAPER, axes, base_overrides=short, workers=2)
+    assert forked.records == execute(specs, workers=1)
