@@ -124,9 +124,10 @@ def resume_collector() -> None:
     gc.enable()
 
 
-# Commands that close and flush every artifact (report, traffic log, recording, JUnit)
-# before they return, so the interpreter's teardown (≈0.12 s here) can be skipped.
-FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces"})
+# Commands that close and flush every artifact (report, traffic log, recording, JUnit,
+# a sweep's results and figures) before they return, so the interpreter's teardown
+# (≈0.12 s for ``run``, 0.7-1.1 s for a sweep with matplotlib loaded) can be skipped.
+FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces", "sweep"})
 
 
 def run_main(args: list[str] | None = None) -> object:
@@ -151,9 +152,9 @@ def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
     code = run_main()
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
-        # a spawned writer process (real time) started the resource tracker: a normal
-        # exit lets multiprocessing's finalizers end it. A forked writer needs no tracker,
-        # and ``ProcessTrace.close`` has joined it.
+        # a spawned writer process (real time), a fork server or Dask started the resource
+        # tracker: a normal exit lets multiprocessing's finalizers end it. A forked writer
+        # or sweep worker needs no tracker, and has been joined.
         raise SystemExit(code)
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)

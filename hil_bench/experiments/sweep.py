@@ -526,10 +526,13 @@ def _execute_processes(
     stops the pool.
     """
     pool: cf.ProcessPoolExecutor | None = None
+    ctx = pool_context(fork=fork)
     try:
-        with children_shielded():
+        # forked workers need no resource tracker (their locks are unlinked at once), and
+        # without one the command may end with ``os._exit`` (``hil_bench.cli.entry``)
+        with children_shielded(tracker=ctx.get_start_method() != "fork"):
             pool = cf.ProcessPoolExecutor(
-                max_workers=workers, mp_context=pool_context(fork=fork), initializer=_worker_init
+                max_workers=workers, mp_context=ctx, initializer=_worker_init
             )
             futures = [pool.submit(run_job, s) for s in specs]
         for fut in cf.as_completed(futures):

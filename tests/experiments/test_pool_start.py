@@ -134,3 +134,33 @@ def test_workers_forked_from_the_sweep_give_the_serial_records() -> None:
     _, specs = prepare_sweep(PAPER, axes, short)
     forked = run_sweep(PAPER, axes, base_overrides=short, workers=2)
     assert forked.records == execute(specs, workers=1)
+
+
+# The console script with an atexit hook: printed only if the interpreter exits normally.
+ENTRY = """
+import atexit, sys
+atexit.register(lambda: print("normal exit"))
+from hil_bench.cli import entry
+sys.argv = ["hil-bench", *sys.argv[1:]]
+entry()
+"""
+
+
+@pytest.mark.crossprocess
+def test_a_sweep_skips_the_interpreters_teardown_once_its_files_are_closed(tmp_path: Path) -> None:
+    """The teardown took 0.7-1.1 s with matplotlib loaded; the forked workers started no
+    resource tracker, so nothing is left for it to do."""
+    args = [str(PAPER), "--grid", "seed=1,2", "--set", "duration_s=0.05", "--set", "expect={}"]
+    proc = subprocess.run(
+        [sys.executable, "-c", ENTRY, "sweep", *args, "--workers", "2", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "normal exit" not in proc.stdout
+    assert "results:" in proc.stdout  # the summary was flushed before the exit
+    assert "leaked" not in proc.stderr  # no resource tracker to complain
+    summary = json.loads((tmp_path / "sweep.json").read_text(encoding="utf-8"))
+    assert summary["finished"] == 2
+    assert (tmp_path / "sweep.png").exists() and (tmp_path / "sweep.svg").exists()
