@@ -1,11 +1,12 @@
-"""Start-up of a sweep/compare worker pool: ``spawn`` against the preloaded fork server.
+"""Start-up of a sweep/compare worker pool: ``spawn``, the preloaded fork server, ``fork``.
 
     python benchmarks/bench_pool.py            # 3 rounds, 2 workers, 4 tiny jobs each
 
 Each job only imports what a sweep worker needs before its first run
 (``hil_bench.experiments.sweep``), so the time is the pool's start-up. The fork
 server is started by the first round and reused by the next ones, as in one
-``compare`` or ``sweep`` command that opens more than one pool.
+``compare`` command that opens more than one pool. ``fork`` (a sweep's pool) forks
+this process, which has imported the bench by then (``pool_context(fork=True)``).
 """
 
 from __future__ import annotations
@@ -33,11 +34,13 @@ def pool_s(ctx: BaseContext) -> float:
 def main() -> int:
     from hil_bench.experiments.sweep import pool_context
 
-    print("| round | spawn s | fork server s | load avg |\n|---|---|---|---|")
+    print("| round | spawn s | fork server s | fork s | load avg |\n|---|---|---|---|---|")
     for k in range(3):
         a = pool_s(multiprocessing.get_context("spawn"))
         b = pool_s(pool_context())
-        print(f"| {k + 1} | {a:.2f} | {b:.2f} | {os.getloadavg()[0]:.1f} |", flush=True)
+        c = pool_s(pool_context(fork=True))
+        load = os.getloadavg()[0]
+        print(f"| {k + 1} | {a:.2f} | {b:.2f} | {c:.2f} | {load:.1f} |", flush=True)
     return 0
 
 
