@@ -16,9 +16,10 @@ from multiprocessing.context import BaseContext
 
 from hil_bench.bus.isolation import children_shielded
 
-#: What the fork server imports once for every worker it forks: the job's module and
-#: what a run imports on first use (the sensor noise's ``numpy.random``, the masked
-#: arrays of the classification), so that no worker pays for them again.
+#: What a worker needs before its first run, imported once by the fork server or by the
+#: process that is forked: the job's module and what a run imports on first use (the
+#: sensor noise's ``numpy.random``; ``numpy.ma``, which ``np.percentile`` imports), so
+#: that no worker pays for them again.
 PRELOAD = ("hil_bench.experiments.sweep", "numpy.random", "numpy.ma")
 
 
