@@ -33,6 +33,26 @@ COMMANDS = {
     "identify": ("hil_bench.cli.identify", "identify"),
     "twin": ("hil_bench.cli.twin", "twin"),
 }
+#: Commands whose local worker pool forks from a fork server (``sweep`` forks its own
+#: process instead: it records nothing and has no bus).
+POOL_COMMANDS = frozenset({"compare"})
+
+
+def wants_pool(args: list[str]) -> bool:
+    """Whether ``POOL_COMMANDS``' ``args`` will start a local pool, read before click does.
+
+    Only a hint: a wrong yes costs the fork server's start on the other core, a wrong no
+    leaves the pool to start it later. No pool for help, Dask, or one worker.
+    """
+    if any(a in ("-h", "--help") or a.split("=")[0] == "--dask" for a in args):
+        return False
+    workers = None
+    for a, value in zip(args, [*args[1:], ""], strict=True):
+        if a == "--workers":
+            workers = value
+        elif a.startswith("--workers="):
+            workers = a.partition("=")[2]
+    return workers != "1" if workers is not None else (os.cpu_count() or 1) > 1
 
 
 class LazyGroup(click.Group):
@@ -48,6 +68,12 @@ class LazyGroup(click.Group):
     def resolve_command(
         self, ctx: click.Context, args: list[str]
     ) -> tuple[str | None, click.Command | None, list[str]]:
+        if args and args[0] in POOL_COMMANDS and wants_pool(args[1:]):
+            # the server imports the bench on the other core while this process
+            # imports the command: a pool's start leaves the critical path
+            from hil_bench.experiments.pool import start_server
+
+            start_server()
         name, cmd, rest = super().resolve_command(ctx, args)
         LazyGroup.invoked = name
         return name, cmd, rest
@@ -98,9 +124,10 @@ def resume_collector() -> None:
     gc.enable()
 
 
-# Commands that close and flush every artifact (report, traffic log, recording, JUnit)
-# before they return, so the interpreter's teardown (≈0.12 s here) can be skipped.
-FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces"})
+# Commands that close and flush every artifact (report, traffic log, recording, JUnit,
+# a sweep's results and figures) before they return, so the interpreter's teardown
+# (≈0.12 s for ``run``, 0.7-1.1 s for a sweep with matplotlib loaded) can be skipped.
+FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "interfaces", "sweep"})
 
 
 def run_main(args: list[str] | None = None) -> object:
@@ -125,9 +152,9 @@ def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
     code = run_main()
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
-        # a spawned writer process (real time) started the resource tracker: a normal
-        # exit lets multiprocessing's finalizers end it. A forked writer needs no tracker,
-        # and ``ProcessTrace.close`` has joined it.
+        # a spawned writer process (real time), a fork server or Dask started the resource
+        # tracker: a normal exit lets multiprocessing's finalizers end it. A forked writer
+        # or sweep worker needs no tracker, and has been joined.
         raise SystemExit(code)
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)

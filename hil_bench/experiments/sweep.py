@@ -20,9 +20,10 @@ validated like a scenario file before anything runs.
 the scenario's *text*, not its path, so a worker needs only the installed
 package, not the caller's file system. Three ways to run them, all giving the
 same records: serially in this process; on local processes
-(``concurrent.futures.ProcessPoolExecutor`` on a fork server preloaded with
-this module, ``pool_context``; each worker loads the scenario itself); or on a
-Dask cluster (``dask.distributed.Client``).
+(``concurrent.futures.ProcessPoolExecutor``, its workers forked from the sweep's
+own process or from a fork server preloaded with this module,
+``hil_bench.experiments.pool``; each worker loads the scenario itself); or on a Dask
+cluster (``dask.distributed.Client``).
 Lock-step runs are bit-for-bit repeatable, and a record holds only what the run
 determines (no wall-clock times), so records can be compared for equality; the
 ``trace_sha256`` of a record hashes the whole trace except its timing columns.
@@ -70,7 +71,6 @@ import importlib
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Iterator, Sequence
@@ -84,6 +84,7 @@ import yaml
 
 from hil_bench.bus.isolation import children_shielded, die_with_parent
 from hil_bench.core.yamlsource import YamlSourceError, load_value
+from hil_bench.experiments.pool import pool_context
 from hil_bench.output.sections import FaultSeen, SwitchSummary
 from hil_bench.output.trace import COL, COLUMNS, RerunTrace, TraceBuffer
 from hil_bench.run.runner import RunOptions, RunResult, SetupError, run_scenario
@@ -463,14 +464,17 @@ def execute(
     workers: int | None = None,
     dask: str | None = None,
     on_result: Callable[[dict[str, Any]], None] | None = None,
+    fork: bool = False,
 ) -> list[dict[str, Any]]:
     """Run ``specs``; ``on_result`` sees each record as it finishes; returns them by index.
 
     ``dask``: a scheduler address, or ``"local"`` for a ``LocalCluster`` of two
     worker processes on loopback. Otherwise ``workers`` local processes (default:
     the number of cores); 1 (or a single job) runs serially in this process.
-    On ``KeyboardInterrupt`` pending jobs are cancelled and the interrupt is
-    re-raised; the records already passed to ``on_result`` are the ones kept.
+    ``fork``: nothing in this process (a recording, a bus) keeps its copies from being
+    the workers (``pool_context``). On ``KeyboardInterrupt`` pending jobs are cancelled
+    and the interrupt is re-raised; the records already passed to ``on_result`` are the
+    ones kept.
     """
     records: list[dict[str, Any]] = []
 
@@ -490,24 +494,9 @@ def execute(
             for spec in specs:
                 take(run_job(spec))
         else:
-            for rec in _execute_processes(specs, min(n, len(specs))):
+            for rec in _execute_processes(specs, min(n, len(specs)), fork=fork):
                 take(rec)
     return sorted(records, key=lambda r: int(r["index"]))
-
-
-def pool_context() -> multiprocessing.context.BaseContext:
-    """Workers forked from a fork server that has imported the bench once.
-
-    With ``spawn`` every worker re-imported numpy, cantools, python-can, pydantic and
-    the bench (0.8-2.6 s a pool here); a fork server preloaded with this module
-    forks workers that start with all of it, and without the parent's threads
-    (which plain ``fork`` would copy mid-state). ``spawn`` where there is no fork server.
-    """
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("spawn")
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload([__name__])
-    return ctx
 
 
 def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
@@ -524,20 +513,26 @@ def _stop_workers(pool: cf.ProcessPoolExecutor) -> None:
         proc.join()
 
 
-def _execute_processes(specs: Sequence[JobSpec], workers: int) -> Iterator[dict[str, Any]]:
+def _execute_processes(
+    specs: Sequence[JobSpec], workers: int, *, fork: bool = False
+) -> Iterator[dict[str, Any]]:
     """Run ``specs`` on a pool of ``workers`` processes (from ``pool_context``).
 
     A terminal's Ctrl-C reaches the whole process group. The fork server (an interpreter
-    this process execs) and the workers it forks are started with SIGINT blocked
+    this process execs) and the workers forked from it or from this process (``fork``)
+    are started with SIGINT blocked
     (``children_shielded``): none of them can die of it, or print a traceback, while it
     starts. This process handles the Ctrl-C (in its main thread, wherever it lands) and
     stops the pool.
     """
     pool: cf.ProcessPoolExecutor | None = None
+    ctx = pool_context(fork=fork)
     try:
-        with children_shielded():
+        # forked workers need no resource tracker (their locks are unlinked at once), and
+        # without one the command may end with ``os._exit`` (``hil_bench.cli.entry``)
+        with children_shielded(tracker=ctx.get_start_method() != "fork"):
             pool = cf.ProcessPoolExecutor(
-                max_workers=workers, mp_context=pool_context(), initializer=_worker_init
+                max_workers=workers, mp_context=ctx, initializer=_worker_init
             )
             futures = [pool.submit(run_job, s) for s in specs]
         for fut in cf.as_completed(futures):
@@ -713,6 +708,8 @@ def run_sweep(
     todo = [s for s in specs if s.index not in done]
     records = list(done.values())
     fh = jsonl.open("a", encoding="utf-8") if jsonl is not None else None
+    # Once fewer runs are left than workers, a core is idle: the figure's imports go there.
+    tail_at = len(done) + max(len(todo) - (workers or default_workers()) + 1, 1)
 
     def on_result(rec: dict[str, Any]) -> None:
         records.append(rec)
@@ -721,10 +718,13 @@ def run_sweep(
             fh.flush()
         if progress is not None:
             progress(len(records), len(specs), rec)
+        if out_dir is not None and len(records) == tail_at:
+            from hil_bench.output import plots  # noqa: F401 - imported while the last runs end
 
     interrupted = False
     try:
-        execute(todo, workers=workers, dask=dask, on_result=on_result)
+        # nothing in this process is recording or on a bus: its workers may be its copies
+        execute(todo, workers=workers, dask=dask, on_result=on_result, fork=True)
     except KeyboardInterrupt:
         interrupted = True
     finally:
