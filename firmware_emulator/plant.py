@@ -101,8 +101,8 @@ import operator
 from dataclasses import dataclass
 from typing import Protocol, cast
 
-from firmware_emulator.kernel_choice import PlantKernelError, load_kernel
 from firmware_emulator.params import ActuatorParams, PlantParams
+from hil_bench.core.kernel_choice import KernelChoiceError, load_kernel
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
 Pair = tuple[float, float]
@@ -725,7 +725,7 @@ _KERNEL = cast("_Kernel | None", load_kernel())
 _FIELDS = tuple(f.name for f in dataclasses.fields(PlantState))
 if _KERNEL is not None and _KERNEL.STATE_FIELDS != _FIELDS:
     # The kernel fills PlantState's slots by name: a changed PlantState needs its C updated.
-    raise PlantKernelError(
+    raise KernelChoiceError(
         f"firmware_emulator/_plantc.c fills {_KERNEL.STATE_FIELDS}, PlantState has {_FIELDS}"
     )
 #: Which step runs in this process: ``"c"`` (compiled) or ``"python"`` (the reference).

@@ -26,7 +26,7 @@ Each frame's mapping is declared once, in ``hil_bench.bus.frames.SPECS``;
 
 A third, compiled, path runs ``Sender.encode`` and ``Receiver.receive`` whole in C
 (``_codecc.c``) when it was built: ``CODEC_KERNEL`` is ``"c"``, and
-``HIL_BENCH_CODEC_KERNEL=python`` forces the fast path (``firmware_emulator.kernel_choice``).
+``HIL_BENCH_CODEC_KERNEL=python`` forces the fast path (``hil_bench.core.kernel_choice``).
 The C code knows no DBC: ``_plan_table`` hands it each message's layouts, derived once
 from the fast path's, with the fast path's closures for values of a type the table does not
 cover (a numpy scalar, a list for a pair); what C cannot do exactly (a signal of more than
@@ -54,7 +54,6 @@ from cantools.database.conversion import (
     NamedSignalConversion,
 )
 
-from firmware_emulator.kernel_choice import load_codec_kernel
 from hil_bench.bus.e2e import COUNTER_SIGNAL, CRC_SIGNAL, crc8, data_id, profile2_crc
 from hil_bench.bus.frames import (
     FAULT_NAMES,
@@ -79,6 +78,7 @@ from hil_bench.bus.frames import (
     SensorStatus,
     fault_names,
 )
+from hil_bench.core.kernel_choice import load_codec_kernel
 from hil_bench.core.shipped import DBC_PATH
 
 __all__ = [

@@ -139,9 +139,9 @@ def run_main(args: list[str] | None = None) -> object:
     except SystemExit as exc:
         return exc.code
     except ImportError as exc:
-        from firmware_emulator.kernel_choice import PlantKernelError  # never imports the plant
+        from hil_bench.core.kernel_choice import KernelChoiceError  # never imports the plant
 
-        if not isinstance(exc, PlantKernelError):
+        if not isinstance(exc, KernelChoiceError):
             raise
         print(f"hil-bench: {exc}", file=sys.stderr)  # bad set-up: one line, exit 2
         return 2

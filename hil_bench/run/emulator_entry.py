@@ -11,11 +11,11 @@ import sys
 
 
 def entry() -> None:
-    from firmware_emulator.kernel_choice import PlantKernelError  # never imports the plant
+    from hil_bench.core.kernel_choice import KernelChoiceError  # never imports the plant
 
     try:
         from hil_bench.run.firmware_emulator import main
-    except PlantKernelError as exc:
+    except KernelChoiceError as exc:
         print(f"firmware-emulator: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     main()

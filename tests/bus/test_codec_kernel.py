@@ -25,9 +25,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from kernel_runs import compiler_here, one_clear_line, python_with, scenario_digest
 
-from firmware_emulator.kernel_choice import CODEC_KERNEL_ENV, PLANT_KERNEL_ENV
 from hil_bench.bus import codec
 from hil_bench.bus.e2e import crc8
+from hil_bench.core.kernel_choice import CODEC_KERNEL_ENV, PLANT_KERNEL_ENV
 
 BUILT = importlib.util.find_spec("hil_bench.bus._codecc") is not None
 needs_c = pytest.mark.skipif(not BUILT, reason="hil_bench.bus._codecc is not built here")

@@ -23,10 +23,10 @@ from hypothesis import strategies as hs
 from kernel_runs import compiler_here, scenario_digest
 
 from firmware_emulator import plant
-from firmware_emulator.kernel_choice import PLANT_KERNEL_ENV
 from firmware_emulator.params import PlantParams, load_plant_params
 from firmware_emulator.plant import PlantState, initial_state, reference_step
 from hil_bench.core.declared import describe
+from hil_bench.core.kernel_choice import PLANT_KERNEL_ENV
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 
 ROOT = Path(__file__).resolve().parents[2]

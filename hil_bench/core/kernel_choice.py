@@ -22,18 +22,14 @@ __all__ = [
     "CODEC_KERNEL_ENV",
     "PLANT_KERNEL_ENV",
     "KernelChoiceError",
-    "PlantKernelError",
     "load_codec_kernel",
     "load_kernel",
 ]
 
 
 class KernelChoiceError(ImportError):
-    """A kernel variable names no kernel, or one this install does not have."""
-
-
-#: The name the front ends catch (``cli.run_main``, ``run.emulator_entry``): every kernel's.
-PlantKernelError = KernelChoiceError
+    """A kernel variable names no kernel, or one this install does not have (the front
+    ends, ``cli.run_main`` and ``run.emulator_entry``, turn it into one line and exit 2)."""
 
 
 def _choose(env: str, module: str, what: str) -> ModuleType | None:
