@@ -200,6 +200,7 @@ class _Applying:
     undo: list[Callable[[], None]] = field(default_factory=list)  # all of it, at the end
     demote: list[Callable[[], None]] = field(default_factory=list)  # the policy, on SIGXCPU
     warn: Callable[[str], None] = lambda text: None
+    child_cpu: int | None = None  # a child emulator process's CPU (``plan_cpus``)
 
 
 #: The ``realtime_loop``s at work, by ``id`` of what they yielded (``adopt`` finds its own).
@@ -252,7 +253,7 @@ def _apply(a: _Applying) -> None:
     settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
     allowed = api.get_affinity()
     loop_cpu, emu_cpu = plan_cpus(settings, allowed)
-    granted.emulator_cpu = emu_cpu
+    granted.emulator_cpu = a.child_cpu = emu_cpu
     if loop_cpu is None:
         granted.refused.append(f"CPU {settings.loop_cpu} is not allowed here ({sorted(allowed)})")
     else:
@@ -355,10 +356,12 @@ def _companions(a: _Applying, tids: Sequence[int], *, processes: bool = False) -
                 undo.append(partial(api.set_rttime, old_limits, tid))
             old_cpus = api.get_affinity(tid)
             loop_cpus = granted.loop_cpus or []
-            cpu = granted.emulator_cpu if processes else next(iter(loop_cpus), None)
+            cpu = a.child_cpu if processes else next(iter(loop_cpus), None)
             if cpu is not None:
                 api.set_affinity({cpu}, tid)
                 undo.append(partial(api.set_affinity, old_cpus, tid))
+            if not processes:  # the report names the CPU the emulator ran on
+                granted.emulator_cpu = cpu
             old_policy, old_priority = api.get_scheduler(tid)
             api.set_scheduler(_POLICIES[settings.policy] | _RESET_ON_FORK, settings.priority, tid)
             restore = partial(api.set_scheduler, old_policy, old_priority, tid)

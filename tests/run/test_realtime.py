@@ -186,7 +186,7 @@ def test_companion_thread_gets_the_policy_on_the_loop_cpu_and_an_ended_one_is_ha
     """The in-process DSP thread shares the loop's GIL: on the loop's CPU, not the other."""
     fake = FakeOs()
     with realtime_loop(TRY, osapi=fake, companions=[4242]) as g:
-        assert g.loop_cpus == [1] and g.emulator_cpu == 0
+        assert g.loop_cpus == [1] and g.emulator_cpu == 1  # the report says where it ran
         assert fake.sched[4242] == (FIFO, 70) and fake.cpus[4242] == {1}
         assert g.companions == 1
         fake.gone.add(4242)  # the emulator thread ends before the loop does
@@ -196,7 +196,7 @@ def test_companion_thread_gets_the_policy_on_the_loop_cpu_and_an_ended_one_is_ha
 def test_a_companion_thread_is_not_pinned_when_the_loop_is_not():
     fake = FakeOs(refuse={"set_affinity"})
     with realtime_loop(TRY, osapi=fake, companions=[4243]) as g:
-        assert g.loop_cpus is None and fake.sched[4243] == (FIFO, 70)
+        assert g.loop_cpus is None and g.emulator_cpu is None and fake.sched[4243] == (FIFO, 70)
         assert fake.cpus[4243] == {0, 1}
 
 
