@@ -27,11 +27,11 @@ from hil_bench.run.supervisor import Interrupt, Stop, StopDecision, StopKind, Su
 Pair = tuple[float, float]
 
 #: Real time: the wait for an answer ends this long before the next deadline, so that a
-#: wait that times out returns before the next cycle's spin (the clock's 200 µs) begins.
-#: Ending 50 µs before it, 182 waits ran into the next cycle in a 3 s run (ftrace, load
-#: 5.6), ending 22-146 µs (p10-p50) after its deadline while the floor was on time (median
-#: 1.2 µs); 168 of them had timed out. A later answer is not lost: the next cycle's poll
-#: takes it, and it still answers the latest command.
+#: wait that times out returns before the next cycle's spin (the clock's 200 µs) begins;
+#: ending 50 µs before it, a timed-out wait ran into the next cycle and made it late.
+#: Never more than half the period: at a short period (the schema allows 250 µs) the wait
+#: keeps half of it. A later answer is not lost: the next cycle's poll takes it, and it
+#: still answers the latest command.
 ANSWER_MARGIN_NS = 300_000
 
 
@@ -173,7 +173,7 @@ class ControlLoop:
         if self.lockstep:
             link.await_answer(seq, self.wall_now() + self.answer_timeout_ns, self.wall_now)
         else:
-            limit = deadline_ns + self.period_ns - ANSWER_MARGIN_NS
+            limit = deadline_ns + self.period_ns - min(ANSWER_MARGIN_NS, self.period_ns // 2)
             if link.await_answer(seq, limit, self.clock.now_ns):
                 self.samples.rtt_us.append((link.meas_rx_ns - sent_ns) / 1000.0)
 

@@ -13,13 +13,15 @@ priority and the run goes on (and says so).
 
 CPUs: the loop on ``loop_cpu``; a child emulator process on another CPU (it runs
 apart, so it needs a CPU of its own); an in-process emulator's DSP thread on the
-loop's CPU, at the loop's priority. That thread and the loop share one interpreter
-lock, so a second CPU gives them no parallelism, while on it every hand-over
-between them (the command, the answer, the lock) was a cross-CPU wake-up. On the
-loop's CPU, 5 runs alternating with 5 on the other CPU (``bench_realtime.py
---placement thread``, load average 4.3-4.9): round trip p50 143 µs against 259 µs,
-the loop's cycle p50 222 µs against 362 µs, cycles later than 100 µs 61 against
-686 (the floor beside them: 24 against 420 ticks).
+loop's CPU, one priority below the loop. That thread and the loop share one
+interpreter lock, so a second CPU gives them no parallelism, while on it every
+hand-over between them (the command, the answer, the lock) was a cross-CPU wake-up
+(the README's real-time figures compare the two). One priority below, not at the
+loop's: at equal FIFO priority on one CPU a DSP thread that stopped blocking would
+keep the loop off the CPU for good, and with it the SIGXCPU handler (it runs in the
+main thread) and the motors' DISABLE; below it, the loop preempts the thread and takes
+the lock back within the interpreter's switch interval. At priority 1 there is no
+priority below, and the thread goes to the other CPU.
 
 The OS calls are behind ``OsApi`` so tests drive the policy with a fake.
 Only the calling thread is changed (Linux scheduling and affinity are per
@@ -217,12 +219,10 @@ def realtime_loop(
 ) -> Iterator[Granted]:
     """Apply the policy to the calling thread for the ``with`` body, and undo all of it after.
 
-    ``companions`` are thread ids that get the same policy on the loop's CPU: an
-    in-process emulator's DSP thread, which the loop waits for (at normal priority a
-    loaded machine starves it, and the loop sees only stale answers). Not on the other
-    CPU: the two threads share one interpreter lock, so there is no parallelism to win
-    there, and every hand-over between them (command, answer, lock) was a cross-CPU
-    wake-up (see the module docstring).
+    ``companions`` are thread ids that get the policy on the loop's CPU, one priority
+    below the loop: an in-process emulator's DSP thread, which the loop waits for (at
+    normal priority a loaded machine starves it, and the loop sees only stale answers).
+    Why that CPU and that priority: the module docstring.
     ``warn`` gets one line naming everything the OS refused (``try``);
     ``require`` raises ``RealtimeError`` instead, with nothing left applied.
     """
@@ -234,6 +234,8 @@ def realtime_loop(
     _ACTIVE[id(granted)] = a
     try:
         _apply(a)
+        if companions:  # set where the thread was pinned (None: it was not)
+            granted.emulator_cpu = None
         if granted.policy is not None:
             _companions(a, companions)
         if granted.refused:
@@ -341,6 +343,17 @@ def adopt(granted: Granted, pids: Sequence[int]) -> None:
         a.warn("real time: " + "; ".join(granted.refused[before:]) + " (going on without it)")
 
 
+def _companion_place(a: _Applying, *, processes: bool) -> tuple[int | None, int]:
+    """(CPU, priority) of a companion: a child process on its own CPU at the loop's
+    priority; an in-process DSP thread on the loop's CPU one below (module docstring)."""
+    prio = a.settings.priority
+    if processes:
+        return a.child_cpu, prio
+    if prio <= 1:  # nothing below: at the loop's priority, but never on the loop's CPU
+        return a.child_cpu, prio
+    return next(iter(a.granted.loop_cpus or []), None), prio - 1
+
+
 def _companions(a: _Applying, tids: Sequence[int], *, processes: bool = False) -> None:
     settings, api, granted, undo, demote = a.settings, a.api, a.granted, a.undo, a.demote
     limit_us = int(settings.rttime_limit_ms * 1000)
@@ -355,15 +368,14 @@ def _companions(a: _Applying, tids: Sequence[int], *, processes: bool = False) -
                 api.set_rttime((soft, hard), tid)
                 undo.append(partial(api.set_rttime, old_limits, tid))
             old_cpus = api.get_affinity(tid)
-            loop_cpus = granted.loop_cpus or []
-            cpu = a.child_cpu if processes else next(iter(loop_cpus), None)
+            cpu, priority = _companion_place(a, processes=processes)
             if cpu is not None:
                 api.set_affinity({cpu}, tid)
                 undo.append(partial(api.set_affinity, old_cpus, tid))
             if not processes:  # the report names the CPU the emulator ran on
                 granted.emulator_cpu = cpu
             old_policy, old_priority = api.get_scheduler(tid)
-            api.set_scheduler(_POLICIES[settings.policy] | _RESET_ON_FORK, settings.priority, tid)
+            api.set_scheduler(_POLICIES[settings.policy] | _RESET_ON_FORK, priority, tid)
             restore = partial(api.set_scheduler, old_policy, old_priority, tid)
             undo.append(restore)
             demote.append(restore)

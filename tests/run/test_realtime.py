@@ -176,7 +176,7 @@ def test_sigxcpu_demotes_the_loop_and_its_companions_to_their_old_policy():
     """RLIMIT_RTTIME's SIGXCPU: a loop spinning under SCHED_FIFO is put back to normal."""
     fake = FakeOs()
     with realtime_loop(TRY, osapi=fake, companions=[77]) as g:
-        assert fake.sigxcpu is not None and fake.sched[77] == (FIFO, 70)
+        assert fake.sigxcpu is not None and fake.sched[77] == (FIFO, 69)
         fake.sigxcpu()
         assert fake.sched[0] == (OTHER, 0) and fake.sched[77] == (OTHER, 0) and g.demoted
     assert fake.sched[0] == (OTHER, 0)
@@ -187,7 +187,8 @@ def test_companion_thread_gets_the_policy_on_the_loop_cpu_and_an_ended_one_is_ha
     fake = FakeOs()
     with realtime_loop(TRY, osapi=fake, companions=[4242]) as g:
         assert g.loop_cpus == [1] and g.emulator_cpu == 1  # the report says where it ran
-        assert fake.sched[4242] == (FIFO, 70) and fake.cpus[4242] == {1}
+        # one below the loop: a DSP thread that spins cannot keep the loop off its CPU
+        assert fake.sched[4242] == (FIFO, 69) and fake.cpus[4242] == {1}
         assert g.companions == 1
         fake.gone.add(4242)  # the emulator thread ends before the loop does
     assert fake.sched[0] == (OTHER, 0) and fake.cpus[0] == {0, 1} and gc.isenabled()
@@ -196,7 +197,7 @@ def test_companion_thread_gets_the_policy_on_the_loop_cpu_and_an_ended_one_is_ha
 def test_a_companion_thread_is_not_pinned_when_the_loop_is_not():
     fake = FakeOs(refuse={"set_affinity"})
     with realtime_loop(TRY, osapi=fake, companions=[4243]) as g:
-        assert g.loop_cpus is None and g.emulator_cpu is None and fake.sched[4243] == (FIFO, 70)
+        assert g.loop_cpus is None and g.emulator_cpu is None and fake.sched[4243] == (FIFO, 69)
         assert fake.cpus[4243] == {0, 1}
 
 
@@ -519,3 +520,18 @@ def test_what_was_granted_is_in_report_json_and_reads_back(tmp_path):
     assert doc["host"]["realtime"]["policy"] == "SCHED_FIFO"
     back = Report.from_json(doc).host.realtime
     assert back == rep.host.realtime and back.request == "try" and not back.mlock
+
+
+def test_at_priority_1_the_companion_thread_keeps_off_the_loop_cpu() -> None:
+    """Nothing is below priority 1: at the loop's priority, on the other CPU."""
+    fake = FakeOs()
+    with realtime_loop(RtSettings(request="try", priority=1), osapi=fake, companions=[7]) as g:
+        assert g.loop_cpus == [1] and fake.sched[7] == (FIFO, 1) and fake.cpus[7] == {0}
+        assert g.emulator_cpu == 0
+
+
+def test_an_unscheduled_thread_run_names_no_emulator_cpu() -> None:
+    """Without the policy the DSP thread is never pinned; the report must not name a CPU."""
+    fake = FakeOs(refuse={"set_scheduler"})
+    with realtime_loop(TRY, osapi=fake, companions=[4244]) as g:
+        assert g.policy is None and g.emulator_cpu is None and 4244 not in fake.cpus
