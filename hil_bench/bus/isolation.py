@@ -172,3 +172,21 @@ def run_isolated(argv: list[str]) -> int:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+#: Modules known to run native threads of their own once used, which
+#: ``threading.active_count`` does not see: rerun's SDK (its recording streams).
+#: numpy's OpenBLAS pool is not among them: it re-forms itself in a child
+#: (``pthread_atfork``).
+NATIVE_THREAD_MODULES = ("rerun", "rerun_bindings")
+
+
+def forkable() -> bool:
+    """Whether this process can be forked: POSIX, no other Python thread, and no module
+    loaded whose native threads a copy would inherit mid-state (a fork copies only the
+    calling thread; a lock another thread holds would stay held in the copy)."""
+    return (
+        hasattr(os, "fork")
+        and threading.active_count() == 1
+        and not any(name in sys.modules for name in NATIVE_THREAD_MODULES)
+    )

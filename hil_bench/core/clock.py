@@ -10,6 +10,7 @@ counted and never accumulates as drift.
 from __future__ import annotations
 
 import ctypes
+import errno
 import time
 from collections.abc import Callable
 from typing import Protocol
@@ -67,9 +68,20 @@ def _libc_sleep() -> Callable[[int], None]:
         return lambda deadline_ns: time.sleep(max(deadline_ns - time.monotonic_ns(), 0) / 1e9)
     call.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
     call.restype = ctypes.c_int
+    return absolute_sleep(call)
+
+
+def absolute_sleep(call: Callable[[int, int, _Timespec, None], int]) -> Callable[[int], None]:
+    """A sleep to an absolute CLOCK_MONOTONIC time through ``call`` (``clock_nanosleep``'s
+    signature and return: 0, or the error number). Refused (EINVAL, or ENOSYS under a
+    seccomp filter), it sleeps relatively instead: a failing call that returned at once
+    would turn ``sleep_until``'s loop into a hot spin under SCHED_FIFO."""
 
     def sleep(deadline_ns: int) -> None:
-        call(_CLOCK_MONOTONIC, _TIMER_ABSTIME, _Timespec(*divmod(deadline_ns, 1_000_000_000)), None)
+        ts = _Timespec(*divmod(deadline_ns, 1_000_000_000))
+        rc = call(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ts, None)
+        if rc not in (0, errno.EINTR):
+            time.sleep(max(deadline_ns - time.monotonic_ns(), 0) / 1e9)
 
     return sleep
 

@@ -11,10 +11,9 @@ from __future__ import annotations
 import importlib
 import multiprocessing
 import sys
-import threading
 from multiprocessing.context import BaseContext
 
-from hil_bench.bus.isolation import children_shielded
+from hil_bench.bus.isolation import children_shielded, forkable
 
 #: What a worker needs before its first run, imported once by the fork server or by the
 #: process that is forked: the job's module and what a run imports on first use (the
@@ -32,11 +31,12 @@ def pool_context(*, fork: bool = False) -> BaseContext:
     forks workers that start with all of it, and without the parent's threads
     (which plain ``fork`` would copy mid-state). ``fork``: the caller says its process
     holds nothing a copy must not inherit (no recording, no bus); it is then forked
-    directly while it has no other thread, so that no second interpreter imports the
-    bench at all (≈0.7 s of CPU a pool). ``spawn`` where there is neither.
+    directly while it has no other thread (``forkable``: none of rerun's either), so
+    that no second interpreter imports the bench at all (≈0.7 s of CPU a pool).
+    ``spawn`` where there is neither.
     """
     methods = multiprocessing.get_all_start_methods()
-    if fork and "fork" in methods and threading.active_count() == 1:
+    if fork and "fork" in methods and forkable():
         for name in PRELOAD:
             importlib.import_module(name)
         sys.stdout.flush()  # else each copy would write what is buffered again as it ends

@@ -612,12 +612,6 @@ def rrd_problem(path: Path) -> str | None:
     return None
 
 
-def forkable() -> bool:
-    """Whether a writer process can be forked: POSIX, and no other thread in this one
-    (a fork copies only the calling thread; a lock another thread holds would stay held)."""
-    return hasattr(os, "fork") and threading.active_count() == 1
-
-
 def _write_recording(
     items: Iterator[Any], path: Path | None, kwargs: dict[str, Any]
 ) -> str | None:  # pragma: no cover - runs in the writer process

@@ -38,6 +38,7 @@ from typing import Any
 import can
 
 from hil_bench.bus.canerror import explain
+from hil_bench.bus.isolation import forkable
 from hil_bench.bus.open import BusError, BusSpec, open_bus
 from hil_bench.bus.proof import admit
 from hil_bench.bus.replay import ReplayBus, ReplayError
@@ -56,7 +57,6 @@ from hil_bench.output.trace import (
     Recorder,
     RerunTrace,
     TraceBuffer,
-    forkable,
     rrd_problem,
 )
 from hil_bench.run.assess import Counters, RunRecord, assess

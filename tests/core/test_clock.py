@@ -50,3 +50,25 @@ def test_the_real_absolute_sleep_returns_at_or_after_its_deadline() -> None:
     deadline_ns = c.now_ns() + 2_000_000
     c.sleep_until(deadline_ns)
     assert c.now_ns() >= deadline_ns  # a lower bound only: how late it is is the VM's
+
+
+@pytest.mark.parametrize("rc", [22, 38])  # EINVAL, ENOSYS
+def test_a_refused_absolute_sleep_sleeps_relatively_instead_of_spinning(
+    monkeypatch: pytest.MonkeyPatch, rc: int
+) -> None:
+    """``clock_nanosleep`` returns its error; ignored, a refusal returned at once and
+    ``sleep_until`` spun on it under SCHED_FIFO."""
+    fake = _PreemptedTime(preempt_ns=0)
+    monkeypatch.setattr(clock_mod.time, "monotonic_ns", fake.monotonic_ns)
+    monkeypatch.setattr(clock_mod.time, "sleep", fake.sleep)
+    calls: list[int] = []
+
+    def refusing(clock_id: int, flags: int, ts: object, rem: None) -> int:
+        calls.append(flags)
+        return rc
+
+    monkeypatch.setattr(clock_mod, "_sleep_until_ns", clock_mod.absolute_sleep(refusing))
+    deadline_ns = 50_000_000
+    MonotonicClock(spin_ns=0).sleep_until(deadline_ns)
+    assert fake.now >= deadline_ns
+    assert len(calls) == 1  # slept once, relatively, not spun on the refusing call

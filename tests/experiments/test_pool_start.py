@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from hil_bench.cli import wants_pool
-from hil_bench.experiments.sweep import execute, parse_grid, prepare_sweep, run_sweep
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "glass_plate_contact.yaml"
 
@@ -128,12 +127,50 @@ def test_the_figure_is_imported_once_a_core_is_idle(tmp_path: Path) -> None:
     assert (tmp_path / "sweep.png").exists()
 
 
+FORKED_SWEEP = """
+import json, sys
+from pathlib import Path
+from hil_bench.experiments import pool, sweep
+methods = []
+real = pool.pool_context
+def spy(**kw):
+    ctx = real(**kw)
+    methods.append(ctx.get_start_method())
+    return ctx
+sweep.pool_context = spy
+short = ("duration_s=0.3", "expect={}")
+axes = sweep.parse_grid(["seed=1,2,3"])
+_, specs = sweep.prepare_sweep(Path(sys.argv[1]), axes, short)
+forked = sweep.run_sweep(Path(sys.argv[1]), axes, base_overrides=short, workers=2)
+print(json.dumps({"methods": methods, "same": forked.records == sweep.execute(specs, workers=1)}))
+"""
+
+
+@pytest.mark.crossprocess
 def test_workers_forked_from_the_sweep_give_the_serial_records() -> None:
-    short = ("duration_s=0.3", "expect={}")
-    axes = parse_grid(["seed=1,2,3"])
-    _, specs = prepare_sweep(PAPER, axes, short)
-    forked = run_sweep(PAPER, axes, base_overrides=short, workers=2)
-    assert forked.records == execute(specs, workers=1)
+    """In a fresh interpreter (this one has threads and rerun loaded): the sweep's pool is
+    forked from its own process, and its records are the serial ones."""
+    proc = subprocess.run(
+        [sys.executable, "-c", FORKED_SWEEP, str(PAPER)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out == {"methods": ["fork"], "same": True}
+
+
+def test_a_process_with_rerun_loaded_forks_no_pool(monkeypatch: pytest.MonkeyPatch) -> None:
+    """rerun's SDK runs native threads ``threading`` does not count: a copy would inherit
+    them mid-state, so the fork server serves (a library caller who recorded first)."""
+    from hil_bench.bus import isolation
+    from hil_bench.experiments import pool
+
+    monkeypatch.setattr(isolation.threading, "active_count", lambda: 1)
+    monkeypatch.setitem(sys.modules, "rerun", sys.modules.get("rerun") or object())
+    assert not isolation.forkable()
+    assert pool.pool_context(fork=True).get_start_method() != "fork"
+    monkeypatch.delitem(sys.modules, "rerun")
+    monkeypatch.delitem(sys.modules, "rerun_bindings", raising=False)
+    assert isolation.forkable()
 
 
 # The console script with an atexit hook: printed only if the interpreter exits normally.
