@@ -33,8 +33,8 @@ class MonotonicClock:
     for wake-up accuracy; 0 disables it. The sleep itself is absolute too
     (``clock_nanosleep(TIMER_ABSTIME)``): a relative ``time.sleep`` of the time left
     sleeps that long from when it is called, so a preemption between reading the
-    clock and sleeping is slept again after it (a real-time loop preempted 180 µs
-    there by the reference floor woke 30-55 µs late, measured with ftrace).
+    clock and sleeping is slept again after it (the reference floor's spin preempts
+    the real-time loop just there, and the loop then woke late).
     """
 
     def __init__(self, *, spin_ns: int = 200_000) -> None:
