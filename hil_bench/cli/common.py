@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import importlib
 import math
 import signal
 import threading
@@ -80,6 +81,14 @@ def ctrl_c_once() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield  # only the main thread gets signals (and may set handlers)
         return
+    # What the pool's start imports, imported before the handler is in: numpy.random's
+    # Cython modules swallow an exception raised while they initialise, so a Ctrl-C
+    # landing in that import (a sweep forking its pool) was lost, and with the handler's
+    # SIG_IGN already set, every later one too: the sweep ran to its end, exit 0.
+    from hil_bench.experiments.pool import PRELOAD
+
+    for name in PRELOAD:
+        importlib.import_module(name)
 
     def on_ctrl_c(signum: int, frame: object) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -201,3 +201,24 @@ def test_a_sweep_skips_the_interpreters_teardown_once_its_files_are_closed(tmp_p
     summary = json.loads((tmp_path / "sweep.json").read_text(encoding="utf-8"))
     assert summary["finished"] == 2
     assert (tmp_path / "sweep.png").exists() and (tmp_path / "sweep.svg").exists()
+
+
+PRELOADED = """
+import sys
+from hil_bench.cli.common import ctrl_c_once
+from hil_bench.experiments import pool
+with ctrl_c_once():
+    before = set(sys.modules)
+    pool.pool_context(fork=True)
+    print(sorted(set(sys.modules) - before))
+"""
+
+
+@pytest.mark.crossprocess
+def test_a_forked_pool_imports_nothing_once_ctrl_c_is_handled() -> None:
+    """numpy.random's Cython modules swallow a KeyboardInterrupt raised while they
+    initialise: imported at the pool's start, under ``ctrl_c_once``, a Ctrl-C was lost
+    there (and every later one, SIG_IGN being set): the sweep ran to its end, exit 0."""
+    proc = subprocess.run([sys.executable, "-c", PRELOADED], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
