@@ -402,9 +402,10 @@ class Runner:
         """ENABLE and the loop under the requested OS policy (SCHED_FIFO, mlock, CPU, GC
         off), undone after; ``require`` refused raises ``SetupError`` before ENABLE.
 
-        The emulator's DSP gets the same policy, since the loop waits for it: an in-process
-        DSP thread here, on the loop's CPU (they share one GIL), a child process once it
-        is up, on the other CPU (``_adopt_child``)."""
+        The emulator's DSP gets the policy too, since the loop waits for it: an in-process
+        DSP thread here, on the loop's CPU one priority below the loop (they share one GIL;
+        ``realtime`` says why below), a child process once it is up, on the other CPU at
+        the loop's priority (``_adopt_child``)."""
         tid = peer.rt_tid if isinstance(peer, InProcessEmulator) else None
         try:
             with realtime_loop(
