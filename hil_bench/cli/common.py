@@ -5,8 +5,6 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
-import signal
-import threading
 import urllib.parse
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -16,6 +14,7 @@ import click
 from pydantic import BaseModel
 
 from hil_bench.bus.open import BusError, BusSpec, parse_bus_arg
+from hil_bench.core import ctrl_c
 from hil_bench.core.shipped import scenarios_dir
 from hil_bench.output.paths import OutputPathError, check_dir, check_file
 from hil_bench.scenario.schema import Scenario, ScenarioError, load_scenario, scenario_paths
@@ -68,38 +67,19 @@ def not_written(what: str | Path, exc: OSError) -> SystemExit:
 
 @contextlib.contextmanager
 def ctrl_c_once() -> Iterator[None]:
-    """The first Ctrl-C raises ``KeyboardInterrupt`` as usual; later ones are ignored.
+    """``hil_bench.core.ctrl_c.once`` (the first Ctrl-C raises, later ones are ignored),
+    with what a worker pool's start imports imported before the handler is in.
 
-    A command that keeps what finished (sweep, compare) summarises it and exits 130
-    after the first. A second one (pressed twice, or the terminal's group signal
-    repeated) landing in that summary or in the interpreter's exit would end it with
-    click's "Aborted!" (exit 1), an atexit traceback, or, once the interpreter has put
-    back the default handlers, a death by SIGINT. ``SIG_IGN`` is the one disposition
-    the interpreter's exit keeps; once a Ctrl-C came the process is leaving, so the old
-    handler is not put back.
+    numpy.random's Cython modules swallow an exception raised while they initialise;
+    a Ctrl-C landing in that import (a sweep forking its pool) is otherwise caught only
+    at the sweep's next result (``ctrl_c.stop_if_came``), a run later than it could be.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread gets signals (and may set handlers)
-        return
-    # What the pool's start imports, imported before the handler is in: numpy.random's
-    # Cython modules swallow an exception raised while they initialise, so a Ctrl-C
-    # landing in that import (a sweep forking its pool) was lost, and with the handler's
-    # SIG_IGN already set, every later one too: the sweep ran to its end, exit 0.
     from hil_bench.experiments.pool import PRELOAD
 
     for name in PRELOAD:
         importlib.import_module(name)
-
-    def on_ctrl_c(signum: int, frame: object) -> None:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGINT, on_ctrl_c)
-    try:
+    with ctrl_c.once():
         yield
-    finally:
-        if signal.getsignal(signal.SIGINT) is on_ctrl_c:  # no Ctrl-C came
-            signal.signal(signal.SIGINT, old)
 
 
 def out_dir_ok(path: Path, option: str) -> None:

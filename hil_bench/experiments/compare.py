@@ -67,6 +67,7 @@ import numpy as np
 from firmware_emulator.params import PlantParams
 from hil_bench.control.conventional import INGREDIENT_ORDER
 from hil_bench.control.position import shape_s_per_deg
+from hil_bench.core import ctrl_c
 from hil_bench.experiments.sweep import (
     RESULTS_FILE,
     JobSpec,
@@ -1095,6 +1096,7 @@ def run_compare(
     fh = jsonl.open("a", encoding="utf-8") if jsonl is not None else None
 
     def take(rec: dict[str, Any]) -> None:
+        ctrl_c.stop_if_came()  # as in ``execute``: a lost Ctrl-C stops the next result
         done.append(rec)
         if fh is not None:
             fh.write(json.dumps(rec, allow_nan=False) + "\n")

@@ -83,6 +83,7 @@ import numpy.typing as npt
 import yaml
 
 from hil_bench.bus.isolation import children_shielded, die_with_parent
+from hil_bench.core import ctrl_c
 from hil_bench.core.yamlsource import YamlSourceError, load_value
 from hil_bench.experiments.pool import pool_context
 from hil_bench.output.sections import FaultSeen, SwitchSummary
@@ -479,6 +480,7 @@ def execute(
     records: list[dict[str, Any]] = []
 
     def take(rec: dict[str, Any]) -> None:
+        ctrl_c.stop_if_came()  # a Ctrl-C whose interrupt was lost on its way stops here
         records.append(rec)
         if on_result is not None:
             on_result(rec)
@@ -496,6 +498,7 @@ def execute(
         else:
             for rec in _execute_processes(specs, min(n, len(specs)), fork=fork):
                 take(rec)
+    ctrl_c.stop_if_came()  # lost after the last result: still an interrupted sweep
     return sorted(records, key=lambda r: int(r["index"]))
 
 
