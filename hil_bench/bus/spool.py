@@ -10,11 +10,19 @@ runs Python for it. What the pipe cannot take at once waits in a bounded backlog
 that the next ``send`` retries; past the bound an item is dropped and counted,
 never waited for. The writer process reads until the ``None`` sentinel or EOF
 (the runner died: the pipe closes with it, and what was written is kept).
+
+A forked writer can be *prestarted* (``prestart``): forked at the command's entry, before
+its imports, it imports what its target needs (rerun: ≈0.5 s of CPU) on the other core
+while the command imports its own, and waits for its target and arguments, the first
+item on its pipe. A ``WriterProcess`` of that name adopts it; one nobody adopts is
+killed unused (``discard_prestarted``) before it has opened any file.
 """
 
 from __future__ import annotations
 
 import fcntl
+import gc
+import importlib
 import os
 import pickle
 import select
@@ -36,6 +44,9 @@ BACKLOG_BYTES = 8 << 20  # what may wait in the loop's process on top of the pip
 GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 ORPHAN_GRACE_S = 10  # a writer whose runner died drains the pipe, then this at most
 LOSSLESS_WAIT_S = 60.0  # lock-step: how long a send waits for a stuck writer before dropping
+RECORDING_WRITER = (
+    "rerun-writer"  # the recording's writer (``ProcessTrace``), prestarted by the CLI
+)
 
 
 class PipeSender:
@@ -168,30 +179,20 @@ class WriterProcess:
         lossless: bool = False,
     ) -> None:
         """``lossless``: ``send`` waits for a writer that fell behind instead of dropping
-        (lock-step: no deadline is at stake, and a recording must not depend on the load)."""
-        import multiprocessing
-
-        ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
-        data_r, self._data_w = ctx.Pipe(duplex=False)
-        self._result, result_w = ctx.Pipe(duplex=False)
-        # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
-        # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
-        # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
-        with children_shielded(GROUP_SIGNALS, tracker=not fork):
-            self.proc = ctx.Process(
-                target=_child,
-                name=name,
-                args=(target, data_r, result_w, (self._data_w, self._result), args, os.getpid()),
-                daemon=True,
-            )
-            self.proc.start()
-        data_r.close()
-        result_w.close()
+        (lock-step: no deadline is at stake, and a recording must not depend on the load).
+        ``fork``: a writer of this ``name`` prestarted by this process is adopted, if any."""
+        early = _PRESTARTED.pop(name, None) if fork else None
+        if early is not None:
+            self.proc, self._data_w, self._result = early
+        else:
+            self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
         self.sender = PipeSender(
             self._data_w.fileno(),
             backlog_bytes=backlog_bytes,
             lossless_wait_s=LOSSLESS_WAIT_S if lossless else None,
         )
+        if early is not None:  # its first item: what to run (``_adopted``)
+            self.send((target, args))
 
     def send(self, item: Any) -> bool:
         """From the loop: pickle and queue; never blocks (False: dropped, counted)."""
@@ -236,12 +237,73 @@ class WriterProcess:
         return RuntimeError(message) if message else None
 
 
+def _start(
+    child: Callable[..., None], what: tuple[Any, ...], name: str, fork: bool
+) -> tuple[Any, Any, Any]:
+    """Start ``child(*what, data_r, result_w, ...)``: (the process, its data pipe's write
+    end, its result pipe's read end)."""
+    import multiprocessing
+
+    ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
+    data_r, data_w = ctx.Pipe(duplex=False)
+    result_r, result_w = ctx.Pipe(duplex=False)
+    # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
+    # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
+    # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
+    with children_shielded(GROUP_SIGNALS, tracker=not fork):
+        proc = ctx.Process(
+            target=child,
+            name=name,
+            args=(*what, data_r, result_w, (data_w, result_r), os.getpid()),
+            daemon=True,
+        )
+        proc.start()
+    data_r.close()
+    result_w.close()
+    return proc, data_w, result_r
+
+
+#: Name -> a prestarted writer not yet adopted: (process, data write end, result read end).
+_PRESTARTED: dict[str, tuple[Any, Any, Any]] = {}
+
+
+def prestart(name: str, warm: tuple[str, ...]) -> None:
+    """Fork a writer for a later ``WriterProcess(name=name, fork=True)``; it imports
+    ``warm`` meanwhile. Only in a process ``forkable`` allows (see the module docstring)."""
+    if name not in _PRESTARTED:
+        _PRESTARTED[name] = _start(_child, (_adopted, (warm,)), name, True)
+
+
+def discard_prestarted() -> None:
+    """Kill the prestarted writers nobody adopted: they have opened nothing yet."""
+    while _PRESTARTED:
+        _, (proc, data_w, result_r) = _PRESTARTED.popitem()
+        data_w.close()
+        result_r.close()
+        proc.kill()
+
+
+def _adopted(items: Iterator[Any], warm: tuple[str, ...]) -> Any:  # pragma: no cover - child
+    """A prestarted writer: ``warm`` imported, then the target named by the first item
+    (EOF first: never adopted, its runner gone; nothing is written)."""
+    for module in warm:
+        with suppress(ImportError):  # the target's own import says so, as unprestarted
+            importlib.import_module(module)
+    gc.freeze()  # what it imported lives as long as it does (``cli.resume_collector``)
+    gc.enable()
+    first = next(items, None)
+    if first is None:
+        return None
+    target, args = first
+    return target(items, *args)
+
+
 def _child(
     target: Callable[..., Any],
+    args: tuple[Any, ...],
     data_r: Any,
     result_w: Any,
     parents_ends: tuple[Any, ...],
-    args: tuple[Any, ...],
     parent: int,
 ) -> None:  # pragma: no cover - runs in the writer process
     """A forked child holds the parent's ends too: closed, or EOF would never come."""
@@ -258,7 +320,15 @@ def _child(
     signal.pthread_sigmask(signal.SIG_UNBLOCK, GROUP_SIGNALS)
     die_with_parent(parent)
     result = target(read_items(data_r.fileno()), *args)
-    result_w.send(result)
+    with suppress(OSError):  # an unused prestarted writer's parent may have gone
+        result_w.send(result)
 
 
-__all__ = ["PipeSender", "WriterProcess", "read_items"]
+__all__ = [
+    "RECORDING_WRITER",
+    "PipeSender",
+    "WriterProcess",
+    "discard_prestarted",
+    "prestart",
+    "read_items",
+]

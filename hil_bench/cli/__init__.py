@@ -38,6 +38,17 @@ COMMANDS = {
 POOL_COMMANDS = frozenset({"compare"})
 
 
+def _option(args: list[str], name: str) -> str | None:
+    """The last value of option ``name`` in ``args`` (``--name v`` or ``--name=v``)."""
+    found = None
+    for a, value in zip(args, [*args[1:], ""], strict=True):
+        if a == name:
+            found = value
+        elif a.startswith(name + "="):
+            found = a.partition("=")[2]
+    return found
+
+
 def wants_pool(args: list[str]) -> bool:
     """Whether ``POOL_COMMANDS``' ``args`` will start a local pool, read before click does.
 
@@ -46,13 +57,25 @@ def wants_pool(args: list[str]) -> bool:
     """
     if any(a in ("-h", "--help") or a.split("=")[0] == "--dask" for a in args):
         return False
-    workers = None
-    for a, value in zip(args, [*args[1:], ""], strict=True):
-        if a == "--workers":
-            workers = value
-        elif a.startswith("--workers="):
-            workers = a.partition("=")[2]
+    workers = _option(args, "--workers")
     return workers != "1" if workers is not None else (os.cpu_count() or 1) > 1
+
+
+#: What the recording's writer needs: imported by a prestarted one while this process
+#: imports the command.
+RECORDING_IMPORTS = ("rerun", "hil_bench.output.trace")
+
+
+def wants_recording(args: list[str]) -> bool:
+    """Whether ``args`` are a ``run`` whose recording a forked writer will write (lock-step),
+    read before click does. Only a hint: a wrong yes costs a writer importing rerun on the
+    other core, killed unused at the end; a wrong no, the writer's imports during the run.
+    Not for help, ``--isolate`` (the run is a child's), or real time (a spawned writer)."""
+    if not args or args[0] != "run":
+        return False
+    if any(a in ("-h", "--help", "--isolate") for a in args):
+        return False
+    return _option(args, "--mode") != "realtime" and _option(args, "--rt") in (None, "off")
 
 
 class LazyGroup(click.Group):
@@ -134,6 +157,12 @@ def run_main(args: list[str] | None = None) -> object:
     """``main`` as the console script runs it; returns the exit code (``benchmarks/``)."""
     gc.disable()  # until the command is imported (``resume_collector``)
     LazyGroup.collector_paused = True
+    if wants_recording(sys.argv[1:] if args is None else args):
+        from hil_bench.bus.isolation import forkable
+        from hil_bench.bus.spool import RECORDING_WRITER, prestart
+
+        if forkable():  # before the imports: its own import of rerun overlaps them
+            prestart(RECORDING_WRITER, RECORDING_IMPORTS)
     try:
         main.main(args=args, prog_name="hil-bench")
     except SystemExit as exc:
@@ -145,6 +174,11 @@ def run_main(args: list[str] | None = None) -> object:
             raise
         print(f"hil-bench: {exc}", file=sys.stderr)  # bad set-up: one line, exit 2
         return 2
+    finally:
+        if "hil_bench.bus.spool" in sys.modules:
+            from hil_bench.bus.spool import discard_prestarted
+
+            discard_prestarted()
     return 0
 
 

@@ -31,8 +31,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from hil_bench.control.hybrid import Mode
-
 if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
@@ -137,10 +135,18 @@ DOFS = ("abduction", "flexion")
 EVENTS_ENTITY = "events"
 
 
-def _mode_name(value: float) -> str:
+def mode_names() -> dict[int, str]:
+    """``Mode``'s names by value, from where the run is: a writer process is given them and
+    never imports the controller (≈0.3 s of CPU beside the command's own start-up)."""
+    from hil_bench.control.hybrid import Mode
+
+    return {m.value: m.name.lower() for m in Mode}
+
+
+def _mode_name(value: float, names: dict[int, str]) -> str:
     try:
-        return Mode(int(value)).name.lower()
-    except ValueError:
+        return names[int(value)]
+    except (ValueError, KeyError):
         return f"mode {value:g}"
 
 
@@ -401,10 +407,12 @@ class RerunTrace:
         recording_id: str | None = None,
         flush_rows: int = 100,
         chunk_rows: int | None = None,
+        modes: dict[int, str] | None = None,
     ) -> None:
         """``chunk_rows``: rows per ``send_columns`` batch (one chunk in the file).
 
         Default: 1000 (one second at 1 kHz) when a viewer watches live, else 16384.
+        ``modes``: ``mode_names()``, given by a process that has them.
         """
         import rerun as rr
 
@@ -430,6 +438,7 @@ class RerunTrace:
         self.rec.set_sinks(*sinks, default_blueprint=blueprint(self.roots))
         self.flush_rows = flush_rows
         self.chunk_rows = chunk_rows or (1000 if spawn or connect else 16384)
+        self.modes = modes if modes is not None else mode_names()
         self._pending: dict[str | None, list[tuple[int, npt.NDArray[np.float64]]]] = {}
         self._last_modes: dict[str | None, tuple[float, float]] = {}
         self.flush_timeout_s = 5.0
@@ -544,8 +553,8 @@ class RerunTrace:
         if last is None and len(modes) and not np.isnan(modes[0]).any():
             changed = np.unique(np.concatenate([[0], changed]))
         for i in changed:
-            names = [_mode_name(v) for v in modes[i]]
-            was = [_mode_name(v) for v in prev[i]]
+            names = [_mode_name(v, self.modes) for v in modes[i]]
+            was = [_mode_name(v, self.modes) for v in prev[i]]
             first = last is None and i == 0
             text = ", ".join(
                 f"{dof}: {m}" if first else f"{dof}: {w} -> {m}"
@@ -645,8 +654,9 @@ class ProcessTrace:
     dropped, counted, and reported as the recording's error.
 
     ``fork`` (lock-step, where ``forkable``): the writer is forked, so it starts at
-    once and imports rerun itself while the run goes on; on a 2-core machine the
-    recording's start-up then costs the command no time. Otherwise it is spawned.
+    once; the one the CLI prestarted before its imports is adopted (``spool.prestart``:
+    it has imported rerun by the time the loop runs), else one forked now imports rerun
+    beside the run. Otherwise it is spawned.
     """
 
     def __init__(
@@ -666,15 +676,21 @@ class ProcessTrace:
         default: rows still in the writer are lost if the runner is killed, so a real-time
         run keeps that to ≈1 s.
         None: ``RerunTrace``'s default (a lock-step run's file the same as from a thread)."""
-        from hil_bench.bus.spool import WriterProcess
+        from hil_bench.bus.spool import RECORDING_WRITER, WriterProcess
 
         self.root = root.strip("/")
         self.flush_rows = flush_rows
         self.error: BaseException | None = None
         self._flushed = 0
-        kwargs = {"root": root, "spawn": spawn, "connect": connect, "chunk_rows": chunk_rows}
+        kwargs = {
+            "root": root,
+            "spawn": spawn,
+            "connect": connect,
+            "chunk_rows": chunk_rows,
+            "modes": mode_names(),
+        }
         self._writer = WriterProcess(
-            _write_recording, (path, kwargs), name="rerun-writer", fork=fork, lossless=lossless
+            _write_recording, (path, kwargs), name=RECORDING_WRITER, fork=fork, lossless=lossless
         )
 
     @property
