@@ -184,6 +184,7 @@ class WriterProcess:
         early = _PRESTARTED.pop(name, None) if fork else None
         if early is not None:
             self.proc, self._data_w, self._result = early
+            _set_policy(self.proc.pid, "SCHED_OTHER")  # its imports may now compete
         else:
             self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
         self.sender = PipeSender(
@@ -272,6 +273,16 @@ def prestart(name: str, warm: tuple[str, ...]) -> None:
     ``warm`` meanwhile. Only in a process ``forkable`` allows (see the module docstring)."""
     if name not in _PRESTARTED:
         _PRESTARTED[name] = _start(_child, (_adopted, (warm,)), name, True)
+        # Until adopted, only idle CPU: the command's own imports are the critical path.
+        # Set here, not in the child, which could undo the adoption's change.
+        _set_policy(_PRESTARTED[name][0].pid, "SCHED_IDLE")
+
+
+def _set_policy(pid: int, policy: str) -> None:
+    """Linux's ``policy`` for ``pid`` at priority 0; unprivileged, from SCHED_IDLE back to
+    SCHED_OTHER is allowed at nice 0 (RLIMIT_NICE). Elsewhere nothing."""
+    with suppress(AttributeError, OSError):
+        os.sched_setscheduler(pid, getattr(os, policy), os.sched_param(0))
 
 
 def discard_prestarted() -> None:
