@@ -3,9 +3,10 @@
 The loop only appends ``(msg, is_rx, t_s)`` to a batch for a writer process's pipe
 (``TrafficLog(process=True)``), or to a writer thread's queue where no process can be
 forked in lock-step;
-the writer hands them to python-can's writer chosen by suffix (``.log`` candump by default,
-``.asc``, ``.blf``). Timestamps come from the run's clock (simulated time in
-lock-step, the monotonic clock in real time) offset to the wall-clock epoch at
+the writer writes a candump ``.log`` (the default) itself, line by line from the frames'
+fields, byte for byte what python-can's ``CanutilsLogWriter`` writes, and hands ``.asc``
+and ``.blf`` to python-can's writers. Timestamps come from the run's clock (simulated
+time in lock-step, the monotonic clock in real time) offset to the wall-clock epoch at
 the start of the run. Every frame is labelled with the channel of the bus the
 run opened, so a log from ``vcan0`` reads ``vcan0`` in candump and Vector tools.
 
@@ -20,24 +21,41 @@ the bus is free. The timestamp is the end of the frame, when a receiver sees it.
 
 from __future__ import annotations
 
+import locale
 import math
 import queue
 import threading
 from collections.abc import Iterator
+from operator import itemgetter
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import can
+from can.io.canutils import CAN_ERR_BUSERROR, CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI
 
 from hil_bench.bus.busload import frame_bits
 from hil_bench.bus.codec import contract
-from hil_bench.bus.message import copy_message
 from hil_bench.bus.spool import WriterProcess
 
 SUFFIXES = (".log", ".asc", ".blf")
 DEFAULT_CHANNEL = "can0"
 
-_Item = tuple[can.Message, bool, float]
+#: A frame as the writer takes it (and as it crosses the pipe to a writer process):
+#: ``can.Message``'s fields, then ``is_rx`` and the run's time of it.
+Wire = tuple[int, bool, bool, bool, int, bytes, bool, bool, bool, bool, float]
+_ID: Final = 0
+_EXT: Final = 1
+_RTR: Final = 2
+_ERR: Final = 3
+_DLC: Final = 4
+_DATA: Final = 5
+_FD: Final = 6
+_BRS: Final = 7
+_ESI: Final = 8
+_RX: Final = 9
+_T: Final = 10
+#: A frame and its time in the log (the wire's end of it, in lock-step).
+Placed = tuple[Wire, float]
 
 
 #: Logged for a channel BLF cannot number: no trailing digits, so BLF's writer uses its default.
@@ -70,58 +88,103 @@ class WireTimeline:
         if bitrate <= 0:
             raise ValueError(f"bit rate must be > 0, not {bitrate}")
         self.bit_s = 1.0 / bitrate
+        # each DLC's time on the wire, as ``frame_bits(dlc) * bit_s`` (the same float)
+        self._frame_s = [frame_bits(dlc) * self.bit_s for dlc in range(65)]
         self.busy_until_s = -math.inf
-        self._pending: list[_Item] = []
+        self._pending: list[Wire] = []
 
-    def add(self, item: _Item) -> list[_Item]:
+    def add(self, w: Wire) -> list[Placed]:
         """Queue one frame; returns the frames whose wire time is now known, in wire order."""
-        out: list[_Item] = []
-        if self._pending:
-            _, is_rx, t_s = self._pending[0]
-            if item[2] != t_s or item[1] != is_rx:
-                out = self.flush()
-        self._pending.append(item)
-        return out
+        pending = self._pending
+        if pending and (w[_T] != pending[0][_T] or w[_RX] != pending[0][_RX]):
+            out = self.flush()
+            self._pending.append(w)
+            return out
+        pending.append(w)
+        return []
 
-    def flush(self) -> list[_Item]:
+    def flush(self) -> list[Placed]:
         """Place the pending frames: arbitration order, one after the other."""
         group = self._pending
         if len(group) > 1:  # most groups are one frame: nothing to order
-            group = sorted(group, key=lambda it: it[0].arbitration_id)  # stable
+            group.sort(key=itemgetter(_ID))  # stable
         self._pending = []
-        out: list[_Item] = []
-        for msg, is_rx, t_s in group:
-            start_s = max(t_s, self.busy_until_s)
-            end_s = start_s + frame_bits(msg.dlc) * self.bit_s
-            self.busy_until_s = end_s
-            out.append((msg, is_rx, end_s))
+        out: list[Placed] = []
+        busy_s, frame_s = self.busy_until_s, self._frame_s
+        for w in group:
+            busy_s = max(w[_T], busy_s) + frame_s[w[_DLC]]
+            out.append((w, busy_s))
+        self.busy_until_s = busy_s
         return out
 
 
+class CandumpWriter:
+    """A candump ``-L`` log (``.log``) written from the frames' fields, no ``can.Message``.
+
+    Byte for byte python-can's ``CanutilsLogWriter`` (4.x), quirks included: a time
+    before the first frame's is written as the first frame's; a channel of digits only
+    gets ``can`` in front; an error frame is the bus-error id with no direction."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = path.open("w", encoding=locale.getpreferredencoding(False))
+        self.first_s: float | None = None
+
+    def on_wire(self, w: Wire, timestamp: float, channel: str) -> None:
+        if self.first_s is None:
+            self.first_s = timestamp
+        elif timestamp < self.first_s:
+            timestamp = self.first_s
+        if channel.isdigit():
+            channel = f"can{channel}"
+        if w[_ERR]:
+            head = f"({timestamp:f}) {channel} {CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}#"
+            eol = "\n"
+        else:
+            ident = f"{w[_ID]:08X}" if w[_EXT] else f"{w[_ID]:03X}"
+            head = f"({timestamp:f}) {channel} {ident}#"
+            eol = " R\n" if w[_RX] else " T\n"
+        if w[_RTR]:
+            self.file.write(f"{head}R{eol}")
+        elif w[_FD]:
+            flags = (CANFD_BRS if w[_BRS] else 0) | (CANFD_ESI if w[_ESI] else 0)
+            self.file.write(f"{head}#{flags:X}{w[_DATA].hex().upper()}{eol}")
+        else:
+            self.file.write(f"{head}{w[_DATA].hex().upper()}{eol}")
+
+    def stop(self) -> None:
+        self.file.close()
+
+
+class _MessageWriter:
+    """python-can's writer for the suffix (``.asc``, ``.blf``), fed a ``can.Message`` a frame."""
+
+    def __init__(self, path: Path) -> None:
+        self._writer = can.Logger(str(path))
+
+    def on_wire(self, w: Wire, timestamp: float, channel: str) -> None:
+        msg = can.Message(
+            timestamp=timestamp, arbitration_id=w[_ID], is_extended_id=w[_EXT],
+            is_remote_frame=w[_RTR], is_error_frame=w[_ERR], channel=channel, dlc=w[_DLC],
+            data=w[_DATA], is_fd=w[_FD], is_rx=w[_RX], bitrate_switch=w[_BRS],
+            error_state_indicator=w[_ESI], check=False,
+        )  # fmt: skip
+        self._writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        self._writer.stop()
+
+
 class _LogFile:
-    """The writing side, wherever it runs (the log's thread, or its writer process).
+    """The writing side, wherever it runs (the log's thread, or its writer process)."""
 
-    ``owned``: the messages are this writer's own (made from the pipe's fields in the
-    writer process), so each is stamped with its log time and channel in place; a
-    thread's are the loop's, and copied."""
-
-    def __init__(
-        self,
-        path: Path,
-        epoch_s: float,
-        channel: str,
-        wire_bitrate: int | None,
-        *,
-        owned: bool = False,
-    ):
+    def __init__(self, path: Path, epoch_s: float, channel: str, wire_bitrate: int | None):
         self.path = path
         self.epoch_s = epoch_s
-        self.owned = owned
         self.error: BaseException | None = None  # the first write failure, for the report
-        self._writer: can.io.generic.MessageWriter | None = None
+        self._writer: CandumpWriter | _MessageWriter | None = None
         self.set_bus(channel, wire_bitrate)
         try:
-            self._writer = can.Logger(str(path))
+            self._writer = CandumpWriter(path) if path.suffix == ".log" else _MessageWriter(path)
         except OSError as exc:  # the run goes on; the report says the log is missing
             self.error = exc
 
@@ -129,8 +192,8 @@ class _LogFile:
         self._log_channel = logged_channel(self.path, channel)
         self.timeline = WireTimeline(wire_bitrate) if wire_bitrate else None
 
-    def add(self, item: _Item) -> None:
-        self._write(self.timeline.add(item) if self.timeline is not None else [item])
+    def add(self, w: Wire) -> None:
+        self._write(self.timeline.add(w) if self.timeline is not None else [(w, w[_T])])
 
     def finish(self) -> BaseException | None:
         if self.timeline is not None:
@@ -138,22 +201,12 @@ class _LogFile:
         self._stop_writer()
         return self.error
 
-    def _write(self, items: list[_Item]) -> None:
-        for msg, is_rx, t_s in items:
+    def _write(self, placed: list[Placed]) -> None:
+        for w, t_s in placed:
             if self._writer is None:
                 return  # a write failed (disk full?): the rest would fail too
             try:
-                if self.owned:
-                    msg.timestamp, msg.channel, msg.is_rx = (
-                        self.epoch_s + t_s,
-                        self._log_channel,
-                        is_rx,
-                    )
-                else:
-                    msg = copy_message(
-                        msg, timestamp=self.epoch_s + t_s, channel=self._log_channel, is_rx=is_rx
-                    )
-                self._writer.on_message_received(msg)
+                self._writer.on_wire(w, self.epoch_s + t_s, self._log_channel)
             except OSError as exc:  # disk full, I/O error: stop writing, the report says so
                 self.error = self.error or exc
                 self._stop_writer()
@@ -171,38 +224,27 @@ class _LogFile:
             self.error = self.error or exc
 
 
-#: A frame as it crosses the pipe to the writer process: ``can.Message``'s fields.
-_Wire = tuple[int, bool, bool, bool, int, bytes, bool, bool, bool, bool, float]
 FRAMES_PER_BATCH = 64  # ≈20 cycles of traffic per pipe write
 
 
-def _to_wire(msg: can.Message, is_rx: bool, t_s: float) -> _Wire:
+def to_wire(msg: can.Message, is_rx: bool, t_s: float) -> Wire:
     return (
         msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, msg.dlc,
         bytes(msg.data), msg.is_fd, msg.bitrate_switch, msg.error_state_indicator, is_rx, t_s,
     )  # fmt: skip
 
 
-def _from_wire(w: _Wire) -> _Item:
-    msg = can.Message(
-        arbitration_id=w[0], is_extended_id=w[1], is_remote_frame=w[2], is_error_frame=w[3],
-        dlc=w[4], data=w[5], is_fd=w[6], bitrate_switch=w[7], error_state_indicator=w[8],
-        check=False,
-    )  # fmt: skip
-    return msg, w[9], w[10]
-
-
 def _write_log(
     items: Iterator[Any], path: Path, epoch_s: float, channel: str, wire_bitrate: int | None
 ) -> str | None:
     """The writer process (``TrafficLog(process=True)``): frame batches and bus changes."""
-    log = _LogFile(path, epoch_s, channel, wire_bitrate, owned=True)
+    log = _LogFile(path, epoch_s, channel, wire_bitrate)
     for kind, payload in items:
         if kind == "bus":
             log.set_bus(*payload)
         else:
             for w in payload:
-                log.add(_from_wire(w))
+                log.add(w)
     error = log.finish()
     return repr(error) if error is not None else None
 
@@ -241,11 +283,11 @@ class TrafficLog:
         self.dropped = 0  # frames the writer process could not take in time (not logged)
         self._refused = 0  # the sends of those frames (each one batch)
         self.error: BaseException | None = None  # the first write failure, for the report
-        self._batch: list[_Wire] = []
+        self._batch: list[Wire] = []
         self.batch_frames = batch_frames  # frames per pipe write (a writer process)
         self._proc: WriterProcess | None = None
         self._file: _LogFile | None = None
-        self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[tuple[can.Message, bool, float] | None] = queue.SimpleQueue()
         if process:
             args = (path, epoch_s, channel, wire_bitrate)
             self._proc = WriterProcess(
@@ -271,7 +313,7 @@ class TrafficLog:
         if self._proc is None:
             self._queue.put((msg, is_rx, t_s))
             return
-        self._batch.append(_to_wire(msg, is_rx, t_s))
+        self._batch.append(to_wire(msg, is_rx, t_s))
         if len(self._batch) >= self.batch_frames:
             self._send_batch()
 
@@ -288,7 +330,7 @@ class TrafficLog:
             item = self._queue.get()
             if item is None:
                 break
-            self._file.add(item)
+            self._file.add(to_wire(*item))
         self.error = self._file.finish()
 
     def close(self) -> None:

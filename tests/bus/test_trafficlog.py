@@ -11,7 +11,7 @@ import pytest
 from hil_bench.bus.busload import frame_bits
 from hil_bench.bus.codec import DspControl, DspRequest, Receiver, contract
 from hil_bench.bus.open import BusSpec
-from hil_bench.bus.trafficlog import TrafficLog, WireTimeline
+from hil_bench.bus.trafficlog import TrafficLog, WireTimeline, to_wire
 from hil_bench.run.runner import RunOptions, run_scenario
 from hil_bench.scenario.schema import load_scenario
 
@@ -26,19 +26,19 @@ def _msg(frame_id: int, dlc: int = 8) -> can.Message:
 def test_frames_of_one_instant_leave_in_arbitration_order_one_after_the_other():
     tl = WireTimeline(500_000)
     bit_s = 1 / 500_000
-    assert tl.add((_msg(0x100, 6), False, 1.0)) == []
-    out = tl.add((_msg(0x181, 7), True, 1.0))  # the answers: another side, so the command is placed
-    assert [(m.arbitration_id, rx) for m, rx, _ in out] == [(0x100, False)]
-    assert out[0][2] == pytest.approx(1.0 + frame_bits(6) * bit_s)
-    tl.add((_msg(0x180, 8), True, 1.0))
+    assert tl.add(to_wire(_msg(0x100, 6), False, 1.0)) == []
+    out = tl.add(to_wire(_msg(0x181, 7), True, 1.0))  # the answers: another side: command placed
+    assert [(w[0], w[9]) for w, _ in out] == [(0x100, False)]
+    assert out[0][1] == pytest.approx(1.0 + frame_bits(6) * bit_s)
+    tl.add(to_wire(_msg(0x180, 8), True, 1.0))
     out = tl.flush()
-    assert [m.arbitration_id for m, _, _ in out] == [0x180, 0x181]  # lower id wins
+    assert [w[0] for w, _ in out] == [0x180, 0x181]  # lower id wins
     cmd_end = 1.0 + frame_bits(6) * bit_s
-    assert out[0][2] == pytest.approx(cmd_end + frame_bits(8) * bit_s)
-    assert out[1][2] == pytest.approx(out[0][2] + frame_bits(7) * bit_s)
+    assert out[0][1] == pytest.approx(cmd_end + frame_bits(8) * bit_s)
+    assert out[1][1] == pytest.approx(out[0][1] + frame_bits(7) * bit_s)
     # a frame logged later than the wire is busy starts at its own time
-    tl.add((_msg(0x100, 6), False, 2.0))
-    assert tl.flush()[0][2] == pytest.approx(2.0 + frame_bits(6) * bit_s)
+    tl.add(to_wire(_msg(0x100, 6), False, 2.0))
+    assert tl.flush()[0][1] == pytest.approx(2.0 + frame_bits(6) * bit_s)
 
 
 @pytest.fixture(scope="module")
