@@ -53,12 +53,19 @@ class PipeSender:
     """The loop's end of the pipe: ``send`` never blocks (see the module docstring)."""
 
     def __init__(
-        self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES, lossless_wait_s: float | None = None
+        self,
+        fd: int,
+        *,
+        backlog_bytes: int = BACKLOG_BYTES,
+        lossless_wait_s: float | None = None,
+        on_wait: Callable[[], None] | None = None,
     ) -> None:
         """``lossless_wait_s``: where no deadline is at stake (lock-step), a full backlog
         makes ``send`` wait for the writer, up to this long, instead of dropping; once a
-        wait has timed out, the sender drops (counted) like a real-time one."""
+        wait has timed out, the sender drops (counted) like a real-time one. ``on_wait``:
+        called before such a wait."""
         self.fd = fd
+        self.on_wait = on_wait
         self.backlog_bytes = backlog_bytes
         self.lossless_wait_s = lossless_wait_s
         self.waits = 0  # sends that waited for the writer (lossless only)
@@ -80,6 +87,8 @@ class PipeSender:
         full = bool(self._pending) and self._pending_bytes + size > self.backlog_bytes
         if full and bounded and self.lossless_wait_s is not None and not self.broken:
             self.waits += 1
+            if self.on_wait is not None:
+                self.on_wait()
             full = not self._wait_for_room(size, self.lossless_wait_s)
             if full:  # a writer alive but stuck: wait once, never again (the loop must go on)
                 self.lossless_wait_s = None
@@ -180,17 +189,23 @@ class WriterProcess:
     ) -> None:
         """``lossless``: ``send`` waits for a writer that fell behind instead of dropping
         (lock-step: no deadline is at stake, and a recording must not depend on the load).
-        ``fork``: a writer of this ``name`` prestarted by this process is adopted, if any."""
+        ``fork``: a writer of this ``name`` prestarted by this process is adopted, if any.
+
+        A lossless forked writer (lock-step) gets only idle CPU (SCHED_IDLE) until it is
+        waited for, at ``close`` or by a full backlog: the loop never shares a core with
+        its own writers, which catch up on the other core or once the loop is done."""
         early = _PRESTARTED.pop(name, None) if fork else None
         if early is not None:
             self.proc, self._data_w, self._result = early
-            _set_policy(self.proc.pid, "SCHED_OTHER")  # its imports may now compete
         else:
             self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
+        self._idle = fork and lossless
+        _set_policy(self.proc.pid, "SCHED_IDLE" if self._idle else "SCHED_OTHER")
         self.sender = PipeSender(
             self._data_w.fileno(),
             backlog_bytes=backlog_bytes,
             lossless_wait_s=LOSSLESS_WAIT_S if lossless else None,
+            on_wait=self.wake if self._idle else None,
         )
         if early is not None:  # its first item: what to run (``_adopted``)
             self.send((target, args))
@@ -203,10 +218,17 @@ class WriterProcess:
     def dropped(self) -> int:
         return self.sender.dropped
 
+    def wake(self) -> None:
+        """From now on the writer competes for CPU as any process: it is waited for."""
+        if self._idle:
+            self._idle = False
+            _set_policy(self.proc.pid, "SCHED_OTHER")
+
     def close(self, timeout_s: float = 60.0) -> tuple[bool, Any]:
         """Send the sentinel, wait for the result: (True, result), or (False, why not)."""
         if self._data_w.closed:
             return False, "closed twice"
+        self.wake()
         self.sender.send(pickle.dumps(None), bounded=False)
         self.sender.drain(timeout_s)
         self._data_w.close()  # EOF as well, should the sentinel have been dropped
@@ -323,6 +345,7 @@ def _child(
 
     def on_term(signum: int, frame: Any) -> None:
         if os.getppid() != parent:  # the runner died: drain the pipe to EOF, then end
+            _set_policy(0, "SCHED_OTHER")  # an idle writer too: nobody will wake it now
             signal.alarm(ORPHAN_GRACE_S)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)

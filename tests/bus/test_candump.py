@@ -85,3 +85,17 @@ def test_a_frame_before_the_first_gets_the_first_frames_time(tmp_path: Path) -> 
         "(5.000000) can0 100#0102 T",
         "(6.000000) can7 100#0102 T",
     ]
+
+
+def test_a_full_disk_under_the_candump_writer_is_the_logs_error(tmp_path: Path) -> None:
+    """A real ENOSPC (Linux's /dev/full) from the log's own writer reaches the report."""
+    import errno
+
+    from hil_bench.bus.trafficlog import TrafficLog
+
+    (tmp_path / "traffic.log").symlink_to("/dev/full")
+    log = TrafficLog(tmp_path / "traffic.log", epoch_s=0.0)
+    for i in range(3):
+        log.add(can.Message(arbitration_id=0x100 + i, data=b"\x01"), is_rx=True, t_s=i * 1e-3)
+    log.close()
+    assert isinstance(log.error, OSError) and log.error.errno == errno.ENOSPC

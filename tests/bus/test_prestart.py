@@ -32,7 +32,21 @@ proc = spool._PRESTARTED["w"][0]
 print("prestarted", proc.pid, flush=True)
 signal.signal(signal.SIGINT, lambda s, f: print("parent got SIGINT", flush=True))
 case = sys.argv[2]
-if case == "discard":
+def policy(pid):
+    return {os.SCHED_IDLE: "idle", os.SCHED_OTHER: "other"}.get(os.sched_getscheduler(pid))
+print("prestarted policy", policy(proc.pid), flush=True)
+if case == "policy":
+    spool._PRESTARTED.pop("w")  # left to run its imports; the rest is about new writers
+    late = spool.WriterProcess(list, (), name="late", fork=True, lossless=True)
+    print("lossless policy", policy(late.proc.pid), flush=True)
+    late.wake()
+    print("woken policy", policy(late.proc.pid), flush=True)
+    print("closed", late.close(), flush=True)
+    rt = spool.WriterProcess(list, (), name="rt", fork=True)
+    print("real-time policy", policy(rt.proc.pid), flush=True)
+    rt.close()
+    proc.kill()
+elif case == "discard":
     spool.discard_prestarted()
     proc.join()
     print("exitcode", proc.exitcode, flush=True)
@@ -40,6 +54,7 @@ else:
     sys.stdin.readline()  # the test's go-ahead
     w = spool.WriterProcess(list, (), name="w", fork=True, lossless=True)
     print("adopted", w.proc.pid, flush=True)
+    print("adopted policy", policy(w.proc.pid), flush=True)
     for k in range(3):
         w.send(("item", k))
     print("result", w.close(), flush=True)
@@ -99,8 +114,21 @@ def test_an_adopted_prestarted_writer_gets_its_target_and_every_item(tmp_path: P
     proc.stdin.flush()
     _open_gate(tmp_path, int(prestarted))
     assert _line(proc, "adopted ") == prestarted  # the same process, not a new fork
+    assert _line(proc, "adopted policy ") == "idle"  # lock-step: idle CPU until waited for
     assert _line(proc, "result ") == "(True, [('item', 0), ('item', 1), ('item', 2)])"
     assert _line(proc, "exitcode ") == "0"
+    assert proc.wait() == 0
+
+
+def test_lockstep_writers_get_idle_cpu_until_waited_for_real_time_ones_never(
+    tmp_path: Path,
+) -> None:
+    proc = _start(tmp_path, "policy")
+    assert _line(proc, "prestarted policy ") == "idle"  # the command's imports win
+    assert _line(proc, "lossless policy ") == "idle"  # the loop wins
+    assert _line(proc, "woken policy ") == "other"  # waited for: as any process
+    assert _line(proc, "closed ") == "(True, [])"
+    assert _line(proc, "real-time policy ") == "other"
     assert proc.wait() == 0
 
 

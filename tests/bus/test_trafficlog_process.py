@@ -165,3 +165,16 @@ def test_a_lossless_sender_waits_for_a_stuck_writer_once_then_drops(pipe):
     assert sender.waits == 1
     assert sender.dropped > 0 and sender.dropped + len(accepted) == 3000
     assert [k for k, _ in _collect(r, sender)] == accepted
+
+
+def test_a_lossless_sender_wakes_its_idle_writer_before_it_waits_for_it(pipe):
+    """A lock-step writer runs SCHED_IDLE until waited for: a full backlog must raise it
+    first, or a busy machine could starve it for the whole wait and lose the batches."""
+    _, w = pipe
+    woken: list[int] = []
+    sender = PipeSender(
+        w, backlog_bytes=20_000, lossless_wait_s=0.1, on_wait=lambda: woken.append(sender.waits)
+    )
+    for k in range(3000):  # nobody reads: pipe and backlog fill
+        sender.send(_item(k))
+    assert woken == [1]  # once, before the one wait

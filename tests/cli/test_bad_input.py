@@ -459,16 +459,28 @@ ENOSPC = OSError(28, "No space left on device")
 
 
 class FullDiskWriter:
-    """A python-can writer on a full disk: every write and the final flush fail."""
+    """A traffic-log writer on a full disk (python-can's, or the log's own candump one):
+    every write and the final flush fail."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         pass
 
-    def on_message_received(self, msg: Any) -> None:
+    def on_message_received(self, *args: Any) -> None:
         raise OSError(28, "No space left on device")
+
+    on_wire = on_message_received
 
     def stop(self) -> None:
         raise OSError(28, "No space left on device")
+
+
+def _full_disk(monkeypatch: pytest.MonkeyPatch) -> None:
+    import can
+
+    from hil_bench.bus import trafficlog
+
+    monkeypatch.setattr(can, "Logger", FullDiskWriter)
+    monkeypatch.setattr(trafficlog, "CandumpWriter", FullDiskWriter)
 
 
 def _tiny_run(tmp_path: Path) -> Any:
@@ -482,8 +494,9 @@ def _no_stray_files(run_dir: Path) -> None:
     assert sorted(p.name for p in run_dir.iterdir() if p.name.startswith(".")) == []
 
 
+@pytest.mark.parametrize("suffix", [".log", ".asc"])
 def test_traffic_log_on_a_full_disk_is_recorded_not_a_thread_traceback(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, suffix: str
 ) -> None:
     import can
 
@@ -491,8 +504,8 @@ def test_traffic_log_on_a_full_disk_is_recorded_not_a_thread_traceback(
 
     crashed: list[Any] = []
     monkeypatch.setattr(threading, "excepthook", crashed.append)
-    monkeypatch.setattr(can, "Logger", FullDiskWriter)
-    log = TrafficLog(tmp_path / "traffic.log", epoch_s=0.0)
+    _full_disk(monkeypatch)
+    log = TrafficLog(tmp_path / f"traffic{suffix}", epoch_s=0.0)
     for i in range(3):
         log.add(can.Message(arbitration_id=0x100 + i, data=b"\x01"), is_rx=True, t_s=i * 1e-3)
     log.close()
@@ -505,11 +518,9 @@ def test_a_run_whose_traffic_log_fails_is_incomplete_not_passed(
 ) -> None:
     import json
 
-    import can
-
     from hil_bench.output.report import verdict
 
-    monkeypatch.setattr(can, "Logger", FullDiskWriter)
+    _full_disk(monkeypatch)
     result = _tiny_run(tmp_path)
     on_disk = json.loads((tmp_path / "run" / "report.json").read_text())
     assert on_disk["passed"] is False
