@@ -200,7 +200,10 @@ class WriterProcess:
         else:
             self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
         self._idle = fork and lossless
-        _set_policy(self.proc.pid, "SCHED_IDLE" if self._idle else "SCHED_OTHER")
+        if self._idle:
+            _set_policy(self.proc.pid, "SCHED_IDLE")
+        elif early is not None:  # prestarted idle, adopted by a writer that is waited for
+            _set_policy(self.proc.pid, "SCHED_OTHER")
         self.sender = PipeSender(
             self._data_w.fileno(),
             backlog_bytes=backlog_bytes,
