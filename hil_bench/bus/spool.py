@@ -10,11 +10,19 @@ runs Python for it. What the pipe cannot take at once waits in a bounded backlog
 that the next ``send`` retries; past the bound an item is dropped and counted,
 never waited for. The writer process reads until the ``None`` sentinel or EOF
 (the runner died: the pipe closes with it, and what was written is kept).
+
+A forked writer can be *prestarted* (``prestart``): forked at the command's entry, before
+its imports, it imports what its target needs (rerun: ≈0.5 s of CPU) on the other core
+while the command imports its own, and waits for its target and arguments, the first
+item on its pipe. A ``WriterProcess`` of that name adopts it; one nobody adopts is
+killed unused (``discard_prestarted``) before it has opened any file.
 """
 
 from __future__ import annotations
 
 import fcntl
+import gc
+import importlib
 import os
 import pickle
 import select
@@ -36,18 +44,28 @@ BACKLOG_BYTES = 8 << 20  # what may wait in the loop's process on top of the pip
 GROUP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 ORPHAN_GRACE_S = 10  # a writer whose runner died drains the pipe, then this at most
 LOSSLESS_WAIT_S = 60.0  # lock-step: how long a send waits for a stuck writer before dropping
+RECORDING_WRITER = (
+    "rerun-writer"  # the recording's writer (``ProcessTrace``), prestarted by the CLI
+)
 
 
 class PipeSender:
     """The loop's end of the pipe: ``send`` never blocks (see the module docstring)."""
 
     def __init__(
-        self, fd: int, *, backlog_bytes: int = BACKLOG_BYTES, lossless_wait_s: float | None = None
+        self,
+        fd: int,
+        *,
+        backlog_bytes: int = BACKLOG_BYTES,
+        lossless_wait_s: float | None = None,
+        on_wait: Callable[[], None] | None = None,
     ) -> None:
         """``lossless_wait_s``: where no deadline is at stake (lock-step), a full backlog
         makes ``send`` wait for the writer, up to this long, instead of dropping; once a
-        wait has timed out, the sender drops (counted) like a real-time one."""
+        wait has timed out, the sender drops (counted) like a real-time one. ``on_wait``:
+        called before such a wait."""
         self.fd = fd
+        self.on_wait = on_wait
         self.backlog_bytes = backlog_bytes
         self.lossless_wait_s = lossless_wait_s
         self.waits = 0  # sends that waited for the writer (lossless only)
@@ -69,6 +87,8 @@ class PipeSender:
         full = bool(self._pending) and self._pending_bytes + size > self.backlog_bytes
         if full and bounded and self.lossless_wait_s is not None and not self.broken:
             self.waits += 1
+            if self.on_wait is not None:
+                self.on_wait()
             full = not self._wait_for_room(size, self.lossless_wait_s)
             if full:  # a writer alive but stuck: wait once, never again (the loop must go on)
                 self.lossless_wait_s = None
@@ -168,30 +188,30 @@ class WriterProcess:
         lossless: bool = False,
     ) -> None:
         """``lossless``: ``send`` waits for a writer that fell behind instead of dropping
-        (lock-step: no deadline is at stake, and a recording must not depend on the load)."""
-        import multiprocessing
+        (lock-step: no deadline is at stake, and a recording must not depend on the load).
+        ``fork``: a writer of this ``name`` prestarted by this process is adopted, if any.
 
-        ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
-        data_r, self._data_w = ctx.Pipe(duplex=False)
-        self._result, result_w = ctx.Pipe(duplex=False)
-        # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
-        # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
-        # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
-        with children_shielded(GROUP_SIGNALS, tracker=not fork):
-            self.proc = ctx.Process(
-                target=_child,
-                name=name,
-                args=(target, data_r, result_w, (self._data_w, self._result), args, os.getpid()),
-                daemon=True,
-            )
-            self.proc.start()
-        data_r.close()
-        result_w.close()
+        A lossless forked writer (lock-step) gets only idle CPU (SCHED_IDLE) until it is
+        waited for, at ``close`` or by a full backlog: the loop never shares a core with
+        its own writers, which catch up on the other core or once the loop is done."""
+        early = _PRESTARTED.pop(name, None) if fork else None
+        if early is not None:
+            self.proc, self._data_w, self._result = early
+        else:
+            self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
+        self._idle = fork and lossless
+        if self._idle:
+            _set_policy(self.proc.pid, "SCHED_IDLE")
+        elif early is not None:  # prestarted idle, adopted by a writer that is waited for
+            _set_policy(self.proc.pid, "SCHED_OTHER")
         self.sender = PipeSender(
             self._data_w.fileno(),
             backlog_bytes=backlog_bytes,
             lossless_wait_s=LOSSLESS_WAIT_S if lossless else None,
+            on_wait=self.wake if self._idle else None,
         )
+        if early is not None:  # its first item: what to run (``_adopted``)
+            self.send((target, args))
 
     def send(self, item: Any) -> bool:
         """From the loop: pickle and queue; never blocks (False: dropped, counted)."""
@@ -201,10 +221,17 @@ class WriterProcess:
     def dropped(self) -> int:
         return self.sender.dropped
 
+    def wake(self) -> None:
+        """From now on the writer competes for CPU as any process: it is waited for."""
+        if self._idle:
+            self._idle = False
+            _set_policy(self.proc.pid, "SCHED_OTHER")
+
     def close(self, timeout_s: float = 60.0) -> tuple[bool, Any]:
         """Send the sentinel, wait for the result: (True, result), or (False, why not)."""
         if self._data_w.closed:
             return False, "closed twice"
+        self.wake()
         self.sender.send(pickle.dumps(None), bounded=False)
         self.sender.drain(timeout_s)
         self._data_w.close()  # EOF as well, should the sentinel have been dropped
@@ -236,12 +263,83 @@ class WriterProcess:
         return RuntimeError(message) if message else None
 
 
+def _start(
+    child: Callable[..., None], what: tuple[Any, ...], name: str, fork: bool
+) -> tuple[Any, Any, Any]:
+    """Start ``child(*what, data_r, result_w, ...)``: (the process, its data pipe's write
+    end, its result pipe's read end)."""
+    import multiprocessing
+
+    ctx: Any = multiprocessing.get_context("fork" if fork else "spawn")
+    data_r, data_w = ctx.Pipe(duplex=False)
+    result_r, result_w = ctx.Pipe(duplex=False)
+    # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
+    # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
+    # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
+    with children_shielded(GROUP_SIGNALS, tracker=not fork):
+        proc = ctx.Process(
+            target=child,
+            name=name,
+            args=(*what, data_r, result_w, (data_w, result_r), os.getpid()),
+            daemon=True,
+        )
+        proc.start()
+    data_r.close()
+    result_w.close()
+    return proc, data_w, result_r
+
+
+#: Name -> a prestarted writer not yet adopted: (process, data write end, result read end).
+_PRESTARTED: dict[str, tuple[Any, Any, Any]] = {}
+
+
+def prestart(name: str, warm: tuple[str, ...]) -> None:
+    """Fork a writer for a later ``WriterProcess(name=name, fork=True)``; it imports
+    ``warm`` meanwhile. Only in a process ``forkable`` allows (see the module docstring)."""
+    if name not in _PRESTARTED:
+        _PRESTARTED[name] = _start(_child, (_adopted, (warm,)), name, True)
+        # Until adopted, only idle CPU: the command's own imports are the critical path.
+        # Set here, not in the child, which could undo the adoption's change.
+        _set_policy(_PRESTARTED[name][0].pid, "SCHED_IDLE")
+
+
+def _set_policy(pid: int, policy: str) -> None:
+    """Linux's ``policy`` for ``pid`` at priority 0; unprivileged, from SCHED_IDLE back to
+    SCHED_OTHER is allowed at nice 0 (RLIMIT_NICE). Elsewhere nothing."""
+    with suppress(AttributeError, OSError):
+        os.sched_setscheduler(pid, getattr(os, policy), os.sched_param(0))
+
+
+def discard_prestarted() -> None:
+    """Kill the prestarted writers nobody adopted: they have opened nothing yet."""
+    while _PRESTARTED:
+        _, (proc, data_w, result_r) = _PRESTARTED.popitem()
+        data_w.close()
+        result_r.close()
+        proc.kill()
+
+
+def _adopted(items: Iterator[Any], warm: tuple[str, ...]) -> Any:  # pragma: no cover - child
+    """A prestarted writer: ``warm`` imported, then the target named by the first item
+    (EOF first: never adopted, its runner gone; nothing is written)."""
+    for module in warm:
+        with suppress(ImportError):  # the target's own import says so, as unprestarted
+            importlib.import_module(module)
+    gc.freeze()  # what it imported lives as long as it does (``cli.resume_collector``)
+    gc.enable()
+    first = next(items, None)
+    if first is None:
+        return None
+    target, args = first
+    return target(items, *args)
+
+
 def _child(
     target: Callable[..., Any],
+    args: tuple[Any, ...],
     data_r: Any,
     result_w: Any,
     parents_ends: tuple[Any, ...],
-    args: tuple[Any, ...],
     parent: int,
 ) -> None:  # pragma: no cover - runs in the writer process
     """A forked child holds the parent's ends too: closed, or EOF would never come."""
@@ -250,6 +348,7 @@ def _child(
 
     def on_term(signum: int, frame: Any) -> None:
         if os.getppid() != parent:  # the runner died: drain the pipe to EOF, then end
+            _set_policy(0, "SCHED_OTHER")  # an idle writer too: nobody will wake it now
             signal.alarm(ORPHAN_GRACE_S)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -258,7 +357,15 @@ def _child(
     signal.pthread_sigmask(signal.SIG_UNBLOCK, GROUP_SIGNALS)
     die_with_parent(parent)
     result = target(read_items(data_r.fileno()), *args)
-    result_w.send(result)
+    with suppress(OSError):  # an unused prestarted writer's parent may have gone
+        result_w.send(result)
 
 
-__all__ = ["PipeSender", "WriterProcess", "read_items"]
+__all__ = [
+    "RECORDING_WRITER",
+    "PipeSender",
+    "WriterProcess",
+    "discard_prestarted",
+    "prestart",
+    "read_items",
+]
