@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+from can.bus import LOG as _RECV_LOG  # python-can's own log of every frame received
 from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.virtual import VirtualBus, channels_lock
 
@@ -70,6 +71,16 @@ class InProcessBus(VirtualBus):
             self.channel[self.channel.index(self.queue)] = fast  # type: ignore[call-overload]
             self.queue = fast  # type: ignore[assignment]
         self._fast = fast
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """A poll without filters is one ``_recv_internal`` try, as in python-can's ``recv``,
+        without its deadline loop (two ``time()`` calls a poll, five polls a lock-step cycle)."""
+        if timeout == 0.0 and self._filters is None:
+            msg, _ = self._recv_internal(0.0)
+            if msg is not None:
+                _RECV_LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            return msg
+        return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         fast = self._fast

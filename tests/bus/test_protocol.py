@@ -611,3 +611,48 @@ def test_an_empty_poll_of_the_in_process_bus_is_none_and_of_a_closed_one_an_erro
     with pytest.raises(can.CanOperationError):
         b.recv(0.0)
     a.shutdown()
+
+
+def test_copy_message_copies_every_slot_of_can_message_and_never_shares_the_data():
+    """The copy sets ``can.Message``'s slots one by one: a slot python-can adds must fail here."""
+    from hil_bench.bus.message import copy_message
+
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    msg = can.Message(
+        timestamp=12.5,
+        arbitration_id=0x1ABCDE,
+        is_extended_id=True,
+        channel="c",
+        data=bytearray(b"\x01\x02\x03"),
+        is_fd=True,
+        is_rx=False,
+        bitrate_switch=True,
+        error_state_indicator=True,
+    )
+    copy = copy_message(msg)
+    assert type(copy) is can.Message
+    assert {s: getattr(copy, s) for s in slots} == {s: getattr(msg, s) for s in slots}
+    assert copy.data is not msg.data and isinstance(copy.data, bytearray)
+    changed = copy_message(msg, timestamp=1.0, channel="d", data=b"\x09" * 5, is_rx=True)
+    assert (changed.timestamp, changed.channel, bytes(changed.data), changed.dlc) == (
+        1.0,
+        "d",
+        b"\x09" * 5,
+        5,
+    )
+    assert changed.is_rx and msg.data == bytearray(b"\x01\x02\x03")
+
+
+def test_a_poll_of_the_in_process_bus_logs_the_frame_as_python_can_does(caplog):
+    """A poll skips python-can's deadline loop, not its log of every frame received."""
+    from hil_bench.bus.open import BusSpec, open_bus
+
+    a = open_bus(BusSpec("virtual", "log-test"))
+    b = open_bus(BusSpec("virtual", "log-test"))
+    with a, b, caplog.at_level(b.RECV_LOGGING_LEVEL, logger="can"):
+        a.send(codec.Sender("HOST").encode(codec.ActuatorCommand((1.0, 2.0))))
+        got = b.recv(0.0)
+        assert got is not None and b.recv(0.0) is None
+    assert [r.getMessage() for r in caplog.records if "Received" in r.getMessage()] == [
+        f"Received: {got}"
+    ]
