@@ -134,6 +134,10 @@ class Dsp:
         #: Samples taken but not yet reported, with their plant time in ns
         #: (plant.sensors.delay_cycles, the host↔DSP delay).
         self._pending: deque[tuple[int, sensors.SensorSample]] = deque()
+        #: The instant ``on_time`` last ran (every ``on_frame`` runs it first). A second call
+        #: at that instant has nothing to do: each timer's condition was settled then, and
+        #: no frame arms one that is due at once (a command or ENABLE starts the watchdog).
+        self.timers_ns: int | None = None
 
     # -- configuration -------------------------------------------------
     @property
@@ -352,6 +356,7 @@ class Dsp:
 
     def on_time(self, now_ns: int) -> list[can.Message]:
         """Run the DSP's timers up to ``now_ns``: boot, watchdog, plant (real time), heartbeat."""
+        self.timers_ns = now_ns
         out: list[can.Message] = [] if self.time_hook is None else self.time_hook(now_ns)
         if self.mode == "realtime":
             self._advance_realtime(now_ns)

@@ -100,7 +100,10 @@ class EmulatorNode:
             log.info("t=%.3f s %s %s", ev.t_ns / 1e9, ev.kind.value, ev.detail)
 
     def service(self) -> int:
-        """Handle every frame waiting and the timers due; never blocks. Returns frames handled."""
+        """Handle every frame waiting and the timers due; never blocks. Returns frames handled.
+
+        The timers run once per instant: in lock-step the clock stands still while the DSP
+        has its turn, and the frame just handled ran them (``Dsp.timers_ns``)."""
         handled = 0
         bus = self.bus
         dsp = self.dsp
@@ -110,7 +113,9 @@ class EmulatorNode:
                 break
             handled += 1
             self._send(self._frame(msg))
-        self._send(dsp.on_time(self.clock.now_ns()))
+        now_ns = self.clock.now_ns()
+        if dsp.timers_ns != now_ns:
+            self._send(dsp.on_time(now_ns))
         return handled
 
     def run(self, stop: threading.Event, *, max_wait_s: float = 0.002) -> None:

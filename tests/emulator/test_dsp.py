@@ -262,3 +262,41 @@ def test_limit_checks_name_the_first_joint_out_of_range_or_over_torque():
         assert dsp.faults == fault, change
         faults = [e.detail for e in dsp.events if e.kind is DspEventKind.FAULT]
         assert (text is None and not faults) or (text is not None and text in faults[0]), faults
+
+
+def test_service_runs_the_timers_once_per_instant_and_again_when_the_clock_moves(bench):
+    """A frame handled at a standing clock ran the timers; ``service`` does not run them a
+    second time at that instant, but does with no frame, and after the clock moved."""
+    boot_and_enable(bench)
+    calls: list[int] = []
+    on_time = bench.dsp.on_time
+
+    def counted(now_ns: int) -> list[can.Message]:
+        calls.append(now_ns)
+        return on_time(now_ns)
+
+    bench.dsp.on_time = counted
+    now = bench.clock.now_ns()
+    bench.send(bench.sender.encode(codec.ActuatorCommand((0.0, 0.0))))
+    bench.node.service()
+    assert calls == [now]  # on_frame's; not once more at the same instant
+    assert [r.frame.cmd_counter for r in bench.collect() if isinstance(r.frame, codec.Encoders)]
+    bench.node.service()  # nothing waiting, same instant: the timers ran already
+    assert calls == [now]
+    bench.clock.advance(1_000_000)
+    bench.node.service()  # no frame, the clock moved: the timers run
+    assert calls == [now, now + 1_000_000]
+
+
+def test_a_heartbeat_due_with_a_command_goes_out_once(bench):
+    """At the instant a heartbeat is due, a command's turn sends it once, before the answer."""
+    boot_and_enable(bench)
+    bench.collect()
+    due = bench.dsp._next_status_ns
+    bench.clock.advance(due - bench.clock.now_ns())
+    bench.send(bench.sender.encode(codec.ActuatorCommand((0.0, 0.0))))
+    bench.node.service()
+    bench.node.service()
+    kinds = [type(r.frame).__name__ for r in bench.collect()]
+    assert kinds == ["DspStatus", "Encoders", "JointTorques"]
+    assert bench.dsp._next_status_ns > due
