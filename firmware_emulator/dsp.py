@@ -42,6 +42,13 @@ from hil_bench.core.declared import Declared, param
 Pair = tuple[float, float]
 TimeMode = Literal["lockstep", "realtime"]
 
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
+# ≈0.17 µs (the enum class's descriptor), and one command's path made a dozen of them.
+_BOOT, _READY = frames.DspState.BOOT, frames.DspState.READY
+_ENABLED, _FAULT = frames.DspState.ENABLED, frames.DspState.FAULT
+_CHECK_OK, _NOT_FOR_US = frames.Check.OK, frames.Check.NOT_FOR_US
+_SENSOR_OK = frames.SensorStatus.OK
+
 
 class DspConfig(Declared):
     """Firmware settings of the emulated DSP."""
@@ -112,7 +119,7 @@ class Dsp:
         self.receiver = Receiver("FINGER_DSP", max_counter_gap=1)
         self.noise = sensors.NoiseSource(seed)
         self.plant_state = plant.initial_state(self.plant_params, initial_joint_deg)
-        self.state = frames.DspState.BOOT
+        self.state = _BOOT
         self.faults = frames.Fault.NONE
         self.counters = DspCounters()
         self.events: list[DspEvent] = []
@@ -150,7 +157,7 @@ class Dsp:
 
     @property
     def enabled(self) -> bool:
-        return self.state is frames.DspState.ENABLED
+        return self.state is _ENABLED
 
     # -- state machine -------------------------------------------------
     def _set_state(
@@ -162,17 +169,17 @@ class Dsp:
             DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->{new.name}: {why}")
         )
         self.state = new
-        if new is not frames.DspState.ENABLED:
+        if new is not _ENABLED:
             self._command = (0.0, 0.0)
         out.append(self._status_frame())
 
     def _fault(self, bit: frames.Fault, now_ns: int, out: list[can.Message], why: str) -> None:
         self.faults |= bit
         self.events.append(DspEvent(now_ns, DspEventKind.FAULT, f"{bit.name}: {why}"))
-        if self.state is frames.DspState.FAULT:
+        if self.state is _FAULT:
             out.append(self._status_frame())
         else:
-            self._set_state(frames.DspState.FAULT, now_ns, out, why)
+            self._set_state(_FAULT, now_ns, out, why)
 
     def inject_fault(
         self, bit: frames.Fault, now_ns: int, why: str = "injected"
@@ -186,7 +193,7 @@ class Dsp:
         """A DSP reset: back to BOOT, motors off, counters forgotten; the plant keeps its state."""
         out: list[can.Message] = []
         self.events.append(DspEvent(now_ns, DspEventKind.STATE, f"{self.state.name}->BOOT: reset"))
-        self.state = frames.DspState.BOOT
+        self.state = _BOOT
         self.faults = frames.Fault.NONE
         self._command = (0.0, 0.0)
         self._boot_ns = now_ns
@@ -229,9 +236,9 @@ class Dsp:
         """Handle one received frame; returns the frames to send (never raises on bad data)."""
         out = self.on_time(now_ns)
         rx = self.receiver.receive(msg)
-        if rx.check is frames.Check.NOT_FOR_US:
+        if rx.check is _NOT_FOR_US:
             return out  # our own frame echoed back (udp_multicast)
-        if rx.check is not frames.Check.OK:
+        if rx.check is not _CHECK_OK:
             self._reject(rx.check)
             return out
         frame = rx.frame
@@ -243,21 +250,21 @@ class Dsp:
 
     def _on_control(self, frame: frames.DspControl, now_ns: int, out: list[can.Message]) -> None:
         req = frame.request
-        if req is frames.DspRequest.ENABLE and self.state is frames.DspState.READY:
+        if req is frames.DspRequest.ENABLE and self.state is _READY:
             self._last_cmd_ns = now_ns  # the watchdog runs from the moment of enabling
-            self._set_state(frames.DspState.ENABLED, now_ns, out, "enable requested")
-        elif req is frames.DspRequest.DISABLE and self.state is frames.DspState.ENABLED:
-            self._set_state(frames.DspState.READY, now_ns, out, "disable requested")
-        elif req is frames.DspRequest.RESET_FAULT and self.state is frames.DspState.FAULT:
+            self._set_state(_ENABLED, now_ns, out, "enable requested")
+        elif req is frames.DspRequest.DISABLE and self.state is _ENABLED:
+            self._set_state(_READY, now_ns, out, "disable requested")
+        elif req is frames.DspRequest.RESET_FAULT and self.state is _FAULT:
             self.faults = frames.Fault.NONE
-            self._set_state(frames.DspState.READY, now_ns, out, "fault reset requested")
+            self._set_state(_READY, now_ns, out, "fault reset requested")
         else:
             out.append(self._status_frame())  # answer a request that changes nothing
 
     def _on_command(
         self, frame: frames.ActuatorCommand, now_ns: int, out: list[can.Message]
     ) -> None:
-        if self.state is frames.DspState.BOOT:
+        if self.state is _BOOT:
             return
         if self._last_cmd_ns is not None:
             interval_us = (now_ns - self._last_cmd_ns) // 1000
@@ -265,11 +272,11 @@ class Dsp:
                 self._max_interval_us = int(interval_us)
         self._last_cmd_ns = now_ns
         self._last_cmd_counter = frame.counter
-        if self.state is frames.DspState.ENABLED:
+        if self.state is _ENABLED:
             self._command = frame.torque_nmm
         self.counters.commands_applied += 1
         if self.mode == "lockstep":
-            self._step_plant(self._period_ns)
+            self._step_plant(self.config.period_us * 1000)
             self._plant_ns = now_ns
         self._check_limits(now_ns, out)
         self._answer(frame.counter, out)
@@ -305,7 +312,7 @@ class Dsp:
                     pending.popleft()
             sample = pending[0][1]
         self._last_sample = sample
-        status = frames.SensorStatus.OK
+        status = _SENSOR_OK
         if sample.saturated[0]:
             status |= frames.SensorStatus.SENSOR1_SATURATED
         if sample.saturated[1]:
@@ -319,7 +326,7 @@ class Dsp:
     # -- time -----------------------------------------------------------
     def _step_plant(self, dt_ns: int) -> None:
         self.plant_state = plant.step(
-            self.plant_state, self._command, self.enabled, dt_ns * 1e-9, self.plant_params
+            self.plant_state, self._command, self.state is _ENABLED, dt_ns * 1e-9, self.plant_params
         )
 
     def _advance_realtime(self, now_ns: int) -> None:
@@ -335,7 +342,7 @@ class Dsp:
             self._plant_ns = now_ns
 
     def _check_limits(self, now_ns: int, out: list[can.Message]) -> None:
-        if self.state is not frames.DspState.ENABLED:
+        if self.state is not _ENABLED:
             return
         # written out for both joints: this runs for every command
         ps = self.plant_state
@@ -360,14 +367,11 @@ class Dsp:
         out: list[can.Message] = [] if self.time_hook is None else self.time_hook(now_ns)
         if self.mode == "realtime":
             self._advance_realtime(now_ns)
-        if (
-            self.state is frames.DspState.BOOT
-            and now_ns - self._boot_ns >= self.config.boot_ms * 1e6
-        ):
+        if self.state is _BOOT and now_ns - self._boot_ns >= self.config.boot_ms * 1e6:
             self.receiver.resync()
-            self._set_state(frames.DspState.READY, now_ns, out, "self-test passed")
+            self._set_state(_READY, now_ns, out, "self-test passed")
         if (
-            self.state is frames.DspState.ENABLED
+            self.state is _ENABLED
             and self._last_cmd_ns is not None
             and now_ns - self._last_cmd_ns > self.config.watchdog_ms * 1e6
         ):
@@ -384,8 +388,8 @@ class Dsp:
     def next_deadline_ns(self) -> int:
         """When ``on_time`` next has something to do (heartbeat or watchdog)."""
         deadline = self._next_status_ns
-        if self.state is frames.DspState.ENABLED and self._last_cmd_ns is not None:
+        if self.state is _ENABLED and self._last_cmd_ns is not None:
             deadline = min(deadline, self._last_cmd_ns + int(self.config.watchdog_ms * 1e6) + 1)
-        if self.state is frames.DspState.BOOT:
+        if self.state is _BOOT:
             deadline = min(deadline, self._boot_ns + int(self.config.boot_ms * 1e6))
         return deadline

@@ -58,6 +58,9 @@ __all__ = ["DETECTION_NAMES", "DetectionName", "Monitor", "PlausibilityParams"]
 #: (≈1 µs a cycle for two of them); on ints it is one C operation.
 _SATURATED = int(SensorStatus.SENSOR1_SATURATED | SensorStatus.SENSOR2_SATURATED)
 
+#: ``Phase.FREE`` as a module constant: on Python 3.11 an ``Enum.MEMBER`` lookup costs ≈0.17 µs.
+_FREE = Phase.FREE
+
 Pair = tuple[float, float]
 
 Finding = tuple[str, str]  # (detection name, detail)
@@ -155,7 +158,7 @@ class Monitor:
                         f"after {n} cycle(s); at most {tol:.3f} is possible",
                     )
                 )
-        free = self._phase is Phase.FREE
+        free = self._phase is _FREE
         if free and p.frozen_cycles:
             hist = self._ref_act_hist
             if len(hist) > p.frozen_cycles:

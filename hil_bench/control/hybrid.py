@@ -93,6 +93,11 @@ class Mode(IntEnum):
 
 _MODE_NAME: tuple[str, str] = ("position", "torque")
 
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
+# ≈0.17 µs (the enum class's descriptor), and every step made four.
+_POSITION = Mode.POSITION
+_FREE, _CONTACT = Phase.FREE, Phase.CONTACT
+
 
 @dataclass(frozen=True, slots=True)
 class Measurement:
@@ -405,7 +410,7 @@ def step(
         rp2 = reference.position_deg[1]
         rv2 = reference.velocity_deg_s[1]
 
-    if phase is Phase.FREE:
+    if phase is _FREE:
         if switching.contact_made(text_sel, c.direction, c.threshold):
             # Position output of this very cycle, before the switch: u_thr (bumpless).
             u_pre1, u_pre2 = _position_law(
@@ -436,7 +441,7 @@ def step(
                 events.append(
                     ControlEvent("switch", t_s, DOF_NAMES[1], "position", "torque", text2, detail)
                 )
-    elif phase is Phase.CONTACT:
+    elif phase is _CONTACT:
         count = switching.release_count(count, text_sel, c.direction, c.release_thr)
         if count >= c.release_cycles:
             phase = Phase.RELEASED
@@ -462,8 +467,8 @@ def step(
                 )
 
     # 4. Position law on every DoF, torque law on the torque-mode DoFs, u = S u_c + (I−S) u_f.
-    pos1 = mode1 is Mode.POSITION
-    pos2 = mode2 is Mode.POSITION
+    pos1 = mode1 is _POSITION
+    pos2 = mode2 is _POSITION
     u1, u2 = _position_law(
         c, rp1 - th1, rp2 - th2, rv1 - v1, rv2 - v2, _gravity(c, rp2), pos1, pos2
     )

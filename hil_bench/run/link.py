@@ -31,6 +31,10 @@ from hil_bench.core.clock import Clock
 from hil_bench.faults.injection import Injection
 from hil_bench.output.trace import EventKind, Recorder
 
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
+# ≈0.17 µs (the enum class's descriptor), two a frame here.
+_CHECK_OK, _NOT_FOR_US = frames.Check.OK, frames.Check.NOT_FOR_US
+
 
 class LinkError(Exception):
     """The bus refused a frame, failed under the loop, or went bus-off."""
@@ -142,11 +146,12 @@ class Link:
             self._on_error_frame(msg)
             return
         rx = self.receiver.receive(msg)
-        if rx.check is frames.Check.NOT_FOR_US:
+        check = rx.check
+        if check is _NOT_FOR_US:
             return
         rec = self.rec
         self.frames_received += 1
-        if rx.check is not frames.Check.OK or rx.lost:
+        if check is not _CHECK_OK or rx.lost:
             self.inj.frame(rx, rec.cycle, rec.t_s)
         if self.canlog is not None:
             self.canlog.add(msg, is_rx=True, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
