@@ -91,6 +91,11 @@ class Interrupt:
             raise Stop(self.decision())
 
 
+#: ``DspState.ENABLED`` as a module constant: on Python 3.11 an ``Enum.MEMBER`` lookup costs
+#: ≈0.17 µs (the enum class's descriptor), and the cycle's path made two dozen of them.
+_ENABLED = DspState.ENABLED
+
+
 class Supervisor:
     """The per-cycle stop policy of one run; see the module docstring."""
 
@@ -118,6 +123,8 @@ class Supervisor:
         """Stop unless the DSP is ENABLED without a fault."""
         link = self.link
         state = link.dsp_state
+        if state is _ENABLED:  # every cycle but the last: one lookup (see ``_ENABLED``)
+            return
         if state is DspState.FAULT:
             names = fault_names(link.dsp_faults)
             unexpected = [x for x in names if x not in self.expected_faults]
@@ -134,10 +141,10 @@ class Supervisor:
                     expected=True,
                 )
             )
-        if state is not DspState.ENABLED:  # e.g. a reset: motors off, unasked
-            name = state.name if state is not None else "?"
-            self.inj.detect("dsp_not_enabled", f"DSP {name} without a request", k, t_s)
-            raise self._host_stop(f"DSP left ENABLED for {name} unasked", k)
+        # not ENABLED, e.g. a reset: motors off, unasked
+        name = state.name if state is not None else "?"
+        self.inj.detect("dsp_not_enabled", f"DSP {name} without a request", k, t_s)
+        raise self._host_stop(f"DSP left ENABLED for {name} unasked", k)
 
     def freshness(self, k: int, t_s: float) -> bool:
         """Is the latest measurement an answer to the latest command? Stops at the hold limit."""
