@@ -42,18 +42,19 @@ class InProcessBus(VirtualBus):
     """python-can's ``virtual`` bus with a cheaper copy per receiver.
 
     ``VirtualBus.send`` deep-copies the message for every receiver (≈7 µs a frame
-    here, a quarter of the lock-step loop); a constructor copy of the same fields
-    costs ≈1.5 µs. Everything else, the channel registry included, is python-can's,
-    so an ``InProcessBus`` and a plain ``virtual`` bus on one channel talk to each
-    other.
+    here, a quarter of the lock-step loop); a copy of the same fields (``copy_message``)
+    costs ≈0.7 µs. Everything else, the channel registry included, is python-can's, so
+    an ``InProcessBus`` and a plain ``virtual`` bus on one channel talk to each other.
 
     Its receive queue is a ``queue.SimpleQueue`` when unbounded (``rx_queue_size=0``,
     the default): the same ``put``/``get`` calls the virtual bus makes, in C, without
     ``queue.Queue``'s Python-level condition variables (≈2 µs a frame sent and received,
-    and each empty poll raises ``queue.Empty`` either way). A poll (``recv(0.0)``) of an
-    empty ``SimpleQueue`` returns at once instead (``_recv_internal``, the hook python-can
-    documents for an interface): every drain of the lock-step loop ends in one, and
-    raising and catching ``queue.Empty`` cost it more than the check.
+    and each empty poll raises ``queue.Empty`` either way). A poll (``recv(0.0)``) takes
+    the frame from the ``SimpleQueue`` or returns at once when it is empty
+    (``_recv_internal``, the hook python-can documents for an interface): every drain of
+    the lock-step loop ends in an empty one, and raising and catching ``queue.Empty``
+    cost it more than the check. A bus has one consumer, so a queue found not empty
+    still holds the frame.
     """
 
     def __init__(self, channel: Any = "channel-0", rx_queue_size: int = 0, **kwargs: Any):
@@ -84,9 +85,9 @@ class InProcessBus(VirtualBus):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         fast = self._fast
-        if timeout == 0.0 and fast is not None and fast.empty():
+        if timeout == 0.0 and fast is not None:  # a poll: the one consumer, no wait
             self._check_if_open()
-            return None, False
+            return (None if fast.empty() else fast.get_nowait()), False
         return super()._recv_internal(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
