@@ -92,31 +92,55 @@ class ControlLoop:
         plan, link, sup, rec, peer = self.plan, self.link, self.supervisor, self.recorder, self.peer
         rp, rv, tt, stalled = plan.ref_pos, plan.ref_vel, plan.t_s, plan.stalled
         cstate, params, dt_s, stopwatch = plan.state, plan.params, self.period_s, self.stopwatch
+        # the per-cycle calls as locals: each attribute lookup is paid every cycle
+        wait, skip, at, cycle_row, control_events = (
+            pacer.wait,
+            pacer.skip,
+            rec.at,
+            rec.cycle_row,
+            rec.control_events,
+        )
+        check_interrupt, peer_failure, observe, exchange = (
+            self.interrupt.check,
+            peer.failure,
+            self.inj.observe,
+            self._exchange,
+        )
+        sup_dsp, freshness, joint_range, limit = (
+            sup.dsp,
+            sup.freshness,
+            sup.joint_range,
+            sup.limit,
+        )
+        step, poll_first = controller.step, not peer.pumped  # pumped: all came in the last pump
+        timed = not self.lockstep
         stepped = -1  # the last cycle the controller ran: skipped and stalled cycles do not
         for k in range(n):
-            deadline, woke = pacer.wait(k)
+            deadline, woke = wait(k)
             w0 = stopwatch()
-            rec.at(k, tt[k])
-            if pacer.skip(k, n, woke - deadline):
-                rec.skipped_row(k, tt[k], (woke - deadline) / 1000.0)
+            t_s = tt[k]
+            at(k, t_s)
+            if skip(k, n, woke - deadline):
+                rec.skipped_row(k, t_s, (woke - deadline) / 1000.0)
                 continue
-            self.interrupt.check()
-            failure = peer.failure()
+            check_interrupt()
+            failure = peer_failure()
             if failure:
                 raise Stop(StopDecision(StopKind.ABORT, failure))
             if stalled[k]:
                 self._stalled(k, stalled)
                 continue
-            if not peer.pumped:  # pumped: everything arrived during the last pump
+            if poll_first:
                 link.poll()
-            sup.dsp(k, tt[k])
-            fresh = sup.freshness(k, tt[k])
-            if fresh and not self.lockstep:
+            sup_dsp(k, t_s)
+            fresh = freshness(k, t_s)
+            if fresh and timed:
                 self.samples.latency_us.append((woke - link.meas_rx_ns) / 1000.0)
             meas = link.meas
             assert meas is not None  # primed before ENABLE
-            sup.joint_range(meas)
-            ref = Reference(tt[k], (rp[k][0], rp[k][1]), (rv[k][0], rv[k][1]))
+            joint_range(meas)
+            pos, vel = rp[k], rv[k]
+            ref = Reference(t_s, (pos[0], pos[1]), (vel[0], vel[1]))
             c0 = stopwatch()
             # the controller's time step is the time since its last step: after skipped or
             # stalled cycles a one-period dt would turn the angle moved meanwhile into a
@@ -124,18 +148,21 @@ class ControlLoop:
             # (× 1 is exact, so lock-step stays bit for bit)
             step_dt_s = dt_s * (k - stepped if stepped >= 0 else 1)
             stepped = k
-            cstate, out, cevents = controller.step(cstate, meas, ref, step_dt_s, params)
+            cstate, out, cevents = step(cstate, meas, ref, step_dt_s, params)
             c1 = stopwatch()
-            self.inj.observe(cstate.phase, ref)
-            u = sup.limit(*out.actuator_nmm)
-            self._exchange(ActuatorCommand(u, (int(out.modes[0]), int(out.modes[1]))), deadline)
-            rec.control_events(k, cevents)
+            observe(cstate.phase, ref)
+            u = limit(*out.actuator_nmm)
+            modes = out.modes
+            exchange(ActuatorCommand(u, (int(modes[0]), int(modes[1]))), deadline)
+            if cevents:
+                control_events(k, cevents)
             w1 = stopwatch()
-            rec.cycle_row(
+            dsp_state = link.dsp_state
+            cycle_row(
                 k,
-                tt[k],
-                rp[k],
-                rv[k],
+                t_s,
+                pos,
+                vel,
                 meas,
                 out,
                 u,
@@ -143,7 +170,7 @@ class ControlLoop:
                 ctrl_us=(c1 - c0) / 1000.0,
                 loop_us=(w1 - w0) / 1000.0,
                 fresh=fresh,
-                dsp_state=float(link.dsp_state if link.dsp_state is not None else -1),
+                dsp_state=float(dsp_state if dsp_state is not None else -1),
             )
             if k == 0 and self.on_first_cycle is not None:
                 self.on_first_cycle()
