@@ -17,10 +17,12 @@ import numpy as np
 
 from firmware_emulator.params import SensorParams
 from firmware_emulator.plant import PlantState
+from hil_bench.core.frozen import quick_init
 
 Pair = tuple[float, float]
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class SensorSample:
     """One set of sensor readings, as the DSP would put them on the bus."""
@@ -33,6 +35,7 @@ class SensorSample:
     saturated: tuple[bool, bool]
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ChainState:
     """State of the torque-sensor chain: the low-pass output, None before the first sample."""

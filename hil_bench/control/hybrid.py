@@ -73,6 +73,7 @@ from hil_bench.control import position, switching, torque, velocity
 from hil_bench.control.params import ControllerParams, TorqueChirp, TorqueSine, TorqueStep
 from hil_bench.control.switching import Phase
 from hil_bench.control.torque import FlatSegment
+from hil_bench.core.frozen import quick_init
 from hil_bench.core.transmission import (
     Pair,
     actuator_to_joint_torque,
@@ -99,6 +100,7 @@ _POSITION = Mode.POSITION
 _FREE, _CONTACT = Phase.FREE, Phase.CONTACT
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Measurement:
     """What the controller gets each cycle: joint angles and joint torque sensor readings.
@@ -113,6 +115,7 @@ class Measurement:
     sample: int | None = None
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Reference:
     """The reference at this cycle; ``t_s`` is the only time the controller sees."""
@@ -122,6 +125,7 @@ class Reference:
     velocity_deg_s: Pair
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """One cycle's output. Pairs are (abduction, flexion) or (actuator1, actuator2)."""
@@ -154,6 +158,7 @@ class ControlEvent:
     detail: str = ""
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ControllerState:
     """Everything the controller carries from one cycle to the next."""
