@@ -116,19 +116,28 @@ class Link:
     def answered(self, seq: int) -> bool:
         return self.meas_seq >= seq
 
+    def _bus_failed(self, exc: can.CanError) -> LinkError:
+        """The bus failed under the loop (interface down, gone)."""
+        return LinkError(f"CAN bus error on {self.bus_name}: {explain(exc)}")
+
     def _recv(self, timeout_s: float) -> can.Message | None:
         try:
             return self.bus.recv(timeout_s)
-        except can.CanError as exc:  # the bus failed under the loop (interface down, gone)
-            raise LinkError(f"CAN bus error on {self.bus_name}: {explain(exc)}") from exc
+        except can.CanError as exc:
+            raise self._bus_failed(exc) from exc
 
     def poll(self) -> None:
-        """Handle every frame already received."""
+        """Handle every frame already received (three receives a lock-step cycle: the
+        bus's ``recv`` is called here directly, ``_recv``'s error wrapping inlined)."""
+        recv, handle = self.bus.recv, self.handle
         while True:
-            msg = self._recv(0.0)
+            try:
+                msg = recv(0.0)
+            except can.CanError as exc:
+                raise self._bus_failed(exc) from exc
             if msg is None:
                 return
-            self.handle(msg)
+            handle(msg)
 
     def await_answer(self, seq: int, limit_ns: int, now_ns: Callable[[], int]) -> bool:
         """Receive until command ``seq`` is answered or ``now_ns()`` reaches ``limit_ns``."""
