@@ -125,7 +125,8 @@ class Monitor:
         sat = int(status) & _SATURATED
         if sat or abs(t1) >= p.torque_limit_nmm or abs(t2) >= p.torque_limit_nmm:
             out.append(("torque_out_of_range", f"torques ({t1:.1f}, {t2:.1f}) N·mm"))
-        if p.stuck_cycles:
+        stuck = p.stuck_cycles
+        if stuck and (self._same_torque[0] >= stuck or self._same_torque[1] >= stuck):
             for j in (0, 1):
                 if self._same_torque[j] >= p.stuck_cycles:
                     out.append(
@@ -159,9 +160,11 @@ class Monitor:
                     )
                 )
         free = self._phase is _FREE
-        if free and p.frozen_cycles:
+        frozen = p.frozen_cycles
+        same_enc = self._same_enc
+        if free and frozen and (same_enc[0] >= frozen or same_enc[1] >= frozen):
             hist = self._ref_act_hist
-            if len(hist) > p.frozen_cycles:
+            if len(hist) > frozen:
                 for j in (0, 1):
                     moved = abs(hist[-1][j] - hist[0][j])
                     if self._same_enc[j] >= p.frozen_cycles and moved > p.frozen_min_motion_deg:
@@ -187,8 +190,9 @@ class Monitor:
                             f"{v:+.1f} deg/s motion in free space",
                         )
                     )
-        for name, _ in out:
-            self.counts[name] = self.counts.get(name, 0) + 1
+        if out:  # most cycles find nothing
+            for name, _ in out:
+                self.counts[name] = self.counts.get(name, 0) + 1
         return out
 
     def _track(self, meas: Measurement, actuator_deg: Pair) -> None:
