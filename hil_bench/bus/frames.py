@@ -14,6 +14,8 @@ import enum
 from dataclasses import dataclass, fields
 from typing import ClassVar, Literal
 
+from hil_bench.core.frozen import quick_init
+
 Pair = tuple[float, float]
 
 
@@ -71,6 +73,7 @@ class SensorStatus(enum.IntFlag):
     SENSOR2_SATURATED = 8
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ActuatorCommand:
     """HOST -> DSP every period: actuator torque commands (N·mm, actuator output)."""
@@ -81,6 +84,7 @@ class ActuatorCommand:
     counter: int = 0
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Encoders:
     """DSP -> HOST every period: actuator-side angles answering command ``cmd_counter``."""
@@ -91,6 +95,7 @@ class Encoders:
     counter: int = 0
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class JointTorques:
     """DSP -> HOST every period: link-side joint torque sensors."""
@@ -140,6 +145,7 @@ class Check(enum.Enum):
     BAD_FRAME = "bad_frame"  # remote, error or FD frame where a classic data frame is due
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Received:
     """A classified frame: ``frame`` is set only when ``check`` is OK."""

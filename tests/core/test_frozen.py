@@ -11,10 +11,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from firmware_emulator.sensors import ChainState, SensorSample
+from hil_bench.bus.frames import ActuatorCommand, Encoders, JointTorques, Received
 from hil_bench.control import ControllerState, ControlOutput, Measurement, Reference
 from hil_bench.core.frozen import quick_init
 
 QUICK = [ControllerState, ControlOutput, Measurement, Reference, SensorSample, ChainState]
+QUICK += [ActuatorCommand, Encoders, JointTorques, Received]  # the codec builds them too
 
 
 @pytest.mark.parametrize("cls", QUICK, ids=lambda c: c.__name__)
