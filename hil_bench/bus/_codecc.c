@@ -281,7 +281,9 @@ static PyObject *make(PyObject *type, PyObject *descrs, PyObject *const *args, P
 
 typedef struct {
     PyObject_HEAD
-    PyObject *tables, *counters, *sender, *message_type, *kwnames, *py_encode;
+    /* fixed: ((descriptor, value), ...) of can.Message's slots alike on every frame;
+     * varying: the descriptors of arbitration_id, dlc, data (message.classic_slots). */
+    PyObject *tables, *counters, *sender, *message_type, *fixed, *varying, *py_encode;
     Plan *plans;
     int nplan;
 } Tx;
@@ -448,6 +450,38 @@ static int pack_field(Field *f, PyObject *sender, PyObject *v, uint64_t *bits)
     return 0;
 }
 
+/* What can.Message(arbitration_id=fid, data=bytearray(buf), is_extended_id=False,
+ * is_fd=False) returns, its slots set without the Python constructor (message.py). */
+static PyObject *classic_message(Tx *self, PyObject *fid, const char *buf, int len)
+{
+    PyTypeObject *tp = (PyTypeObject *)self->message_type;
+    PyObject *msg = tp->tp_alloc(tp, 0);
+    if (msg == NULL)
+        return NULL;
+    PyObject *dlc = PyLong_FromLong(len), *data = PyByteArray_FromStringAndSize(buf, len);
+    PyObject *vals[3] = {fid, dlc, data};
+    if (dlc == NULL || data == NULL)
+        goto fail;
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(self->fixed); i++) {
+        PyObject *pair = PyTuple_GET_ITEM(self->fixed, i), *d = PyTuple_GET_ITEM(pair, 0);
+        if (Py_TYPE(d)->tp_descr_set(d, msg, PyTuple_GET_ITEM(pair, 1)) < 0)
+            goto fail;
+    }
+    for (int i = 0; i < 3; i++) {
+        PyObject *d = PyTuple_GET_ITEM(self->varying, i);
+        if (Py_TYPE(d)->tp_descr_set(d, msg, vals[i]) < 0)
+            goto fail;
+    }
+    Py_DECREF(dlc);
+    Py_DECREF(data);
+    return msg;
+fail:
+    Py_XDECREF(dlc);
+    Py_XDECREF(data);
+    Py_DECREF(msg);
+    return NULL;
+}
+
 static Plan *find_type(Plan *plans, int n, PyObject *type)
 {
     for (int i = 0; i < n; i++)
@@ -540,13 +574,7 @@ static PyObject *Tx_encode(Tx *self, PyObject *const *args, Py_ssize_t nargs, Py
     char buf[8];
     for (int i = 0; i < len; i++)
         buf[i] = (char)(uint8_t)(i == 0 ? crc : (body >> (8 * (i - 1))));
-    PyObject *data = PyByteArray_FromStringAndSize(buf, len);
-    if (data == NULL)
-        return NULL;
-    PyObject *margs[4] = {p->fid_obj, data, Py_False, Py_False};
-    PyObject *msg = PyObject_Vectorcall(self->message_type, margs, 0, self->kwnames);
-    Py_DECREF(data);
-    return msg;
+    return classic_message(self, p->fid_obj, buf, len);
 }
 
 static int Tx_traverse(Tx *self, visitproc visit, void *arg)
@@ -555,7 +583,8 @@ static int Tx_traverse(Tx *self, visitproc visit, void *arg)
     Py_VISIT(self->counters);
     Py_VISIT(self->sender);
     Py_VISIT(self->message_type);
-    Py_VISIT(self->kwnames);
+    Py_VISIT(self->fixed);
+    Py_VISIT(self->varying);
     Py_VISIT(self->py_encode);
     return 0;
 }
@@ -569,7 +598,8 @@ static int Tx_clear(Tx *self)
     Py_CLEAR(self->counters);
     Py_CLEAR(self->sender);
     Py_CLEAR(self->message_type);
-    Py_CLEAR(self->kwnames);
+    Py_CLEAR(self->fixed);
+    Py_CLEAR(self->varying);
     Py_CLEAR(self->py_encode);
     return 0;
 }
@@ -581,13 +611,31 @@ static void Tx_dealloc(Tx *self)
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* Tx(tables, counters, sender, message_type, py_encode) */
+/* Tx(tables, counters, sender, can.Message, (fixed, varying), py_encode) */
 static PyObject *Tx_new(PyTypeObject *type, PyObject *args, PyObject *kwds)
 {
-    PyObject *tables, *counters, *sender, *message_type, *py_encode;
-    if (!PyArg_ParseTuple(args, "OO!OOO:Tx", &tables, &PyDict_Type, &counters, &sender,
-                          &message_type, &py_encode))
+    PyObject *tables, *counters, *sender, *message_type, *fixed, *varying, *py_encode;
+    if (!PyArg_ParseTuple(args, "OO!OO!(O!O!)O:Tx", &tables, &PyDict_Type, &counters, &sender,
+                          &PyType_Type, &message_type, &PyTuple_Type, &fixed, &PyTuple_Type,
+                          &varying, &py_encode))
         return NULL;
+    if (PyTuple_GET_SIZE(varying) != 3) {
+        PyErr_SetString(PyExc_ValueError, "_codecc: arbitration_id, dlc, data descriptors");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(fixed); i++) {
+        PyObject *pair = PyTuple_GET_ITEM(fixed, i);
+        if (!PyTuple_Check(pair) || PyTuple_GET_SIZE(pair) != 2 ||
+            !Py_IS_TYPE(PyTuple_GET_ITEM(pair, 0), &PyMemberDescr_Type)) {
+            PyErr_SetString(PyExc_TypeError, "_codecc: a fixed slot is (member descriptor, value)");
+            return NULL;
+        }
+    }
+    for (Py_ssize_t i = 0; i < 3; i++)
+        if (!Py_IS_TYPE(PyTuple_GET_ITEM(varying, i), &PyMemberDescr_Type)) {
+            PyErr_SetString(PyExc_TypeError, "_codecc: a varying slot is a member descriptor");
+            return NULL;
+        }
     Tx *self = (Tx *)type->tp_alloc(type, 0);
     if (self == NULL)
         return NULL;
@@ -595,9 +643,10 @@ static PyObject *Tx_new(PyTypeObject *type, PyObject *args, PyObject *kwds)
     self->counters = Py_NewRef(counters);
     self->sender = Py_NewRef(sender);
     self->message_type = Py_NewRef(message_type);
+    self->fixed = Py_NewRef(fixed);
+    self->varying = Py_NewRef(varying);
     self->py_encode = Py_NewRef(py_encode);
-    self->kwnames = Py_BuildValue("(OOOO)", s_arbitration_id, s_data, s_is_extended_id, s_is_fd);
-    if (self->kwnames == NULL || parse_plans(tables, &self->plans, &self->nplan) < 0) {
+    if (parse_plans(tables, &self->plans, &self->nplan) < 0) {
         Py_DECREF(self);
         return NULL;
     }
@@ -614,7 +663,7 @@ static PyTypeObject TxType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "hil_bench.bus._codecc.Tx",
     .tp_basicsize = sizeof(Tx),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "One Sender's encoder: Tx(tables, counters, sender, can.Message, py_encode).",
+    .tp_doc = "One Sender's encoder: Tx(tables, counters, sender, can.Message, slots, py_encode).",
     .tp_new = Tx_new,
     .tp_traverse = (traverseproc)Tx_traverse,
     .tp_clear = (inquiry)Tx_clear,

@@ -78,6 +78,7 @@ from hil_bench.bus.frames import (
     SensorStatus,
     fault_names,
 )
+from hil_bench.bus.message import classic_message, classic_slots
 from hil_bench.core.kernel_choice import load_codec_kernel
 from hil_bench.core.shipped import DBC_PATH
 
@@ -766,7 +767,7 @@ class Sender:
             except Unsupported:
                 return  # a message C cannot hold at all: this sender stays on Python
             reference = types.MethodType(Sender.encode, self)
-            tx = compiled.Tx(tables, self._counters, self, can.Message, reference)
+            tx = compiled.Tx(tables, self._counters, self, can.Message, classic_slots(), reference)
             self.encode = tx.encode  # type: ignore[method-assign]
             self.kernel = "c"
 
@@ -788,7 +789,7 @@ class Sender:
         body = pack(self, frame, counter) >> 8  # bytes 1..
         crc = crc8((body | ((data_id_ + counter) & 0xFF) << id_shift).to_bytes(length, "little"))
         data = (body << 8 | crc).to_bytes(length, "little")
-        return can.Message(arbitration_id=fid, data=data, is_extended_id=False, is_fd=False)
+        return classic_message(arbitration_id=fid, data=data)
 
 
 class Receiver:

@@ -21,12 +21,13 @@ import can
 import numpy as np
 import pytest
 from budgets import examples
-from hypothesis import given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from kernel_runs import compiler_here, one_clear_line, python_with, scenario_digest
 
 from hil_bench.bus import codec
 from hil_bench.bus.e2e import crc8
+from hil_bench.bus.message import classic_message, classic_slots, message_slots
 from hil_bench.core.kernel_choice import CODEC_KERNEL_ENV, PLANT_KERNEL_ENV
 
 BUILT = importlib.util.find_spec("hil_bench.bus._codecc") is not None
@@ -121,6 +122,90 @@ def test_c_encode_is_the_fast_path_frame_for_frame(frame_type: type, max_example
                 assert a[1].equals(b[1]), (a[1], b[1])
             assert c_tx.clamped == py_tx.clamped, frame
             assert c_tx._counters == py_tx._counters
+
+    check()
+
+
+# -- the encoded message: python-can's constructor's object, slot for slot ----------------
+
+#: Every slot of ``can.Message`` and its bases, found here independently of message.py.
+MESSAGE_SLOTS = sorted(
+    {
+        name
+        for cls in can.Message.__mro__
+        for name in getattr(cls, "__slots__", ())
+        if name not in ("__weakref__", "__dict__")
+    }
+)
+
+
+def slot_values(msg: can.Message) -> dict[str, tuple[type, Any]]:
+    """Each slot's type and value (a slot left unset raises ``AttributeError``)."""
+    return {name: (type(getattr(msg, name)), getattr(msg, name)) for name in MESSAGE_SLOTS}
+
+
+def constructed(msg: can.Message) -> can.Message:
+    """What the codec's encoders built before: python-can's constructor, bytes data."""
+    return can.Message(
+        arbitration_id=msg.arbitration_id, data=bytes(msg.data), is_extended_id=False, is_fd=False
+    )
+
+
+def test_the_builders_know_every_slot_python_can_declares() -> None:
+    assert sorted(message_slots()) == MESSAGE_SLOTS and "timestamp" in MESSAGE_SLOTS
+    fixed, varying = classic_slots()
+    assert len(fixed) + len(varying) == len(MESSAGE_SLOTS)
+
+
+@examples(500)
+def test_classic_message_is_the_constructors_message_for_any_id_and_payload(
+    max_examples: int,
+) -> None:
+    """Every slot, with its type (data a new ``bytearray``), for any standard id and DLC."""
+
+    @settings(max_examples=max_examples, deadline=None)
+    @given(fid=st.integers(0, 0x7FF), payload=st.binary(max_size=8))
+    def check(fid: int, payload: bytes) -> None:
+        msg = classic_message(arbitration_id=fid, data=payload)
+        assert type(msg) is can.Message
+        assert slot_values(msg) == slot_values(constructed(msg))
+
+    check()
+
+
+@st.composite
+def bus_frames(draw: st.DrawFn, frame_type: type) -> Any:
+    """Any frame the bus can carry: a drawn payload decoded (the enum codes it has)."""
+    length = int(codec.contract().by_name[frame_type.MESSAGE].length)
+    x = draw(st.integers(0, 2 ** (8 * length) - 1))
+    try:
+        return codec.contract().codecs[frame_type].unpack(x, 0)
+    except ValueError:  # a code with no member
+        assume(False)
+
+
+@pytest.mark.parametrize("kernel", [pytest.param("c", marks=needs_c), "python"])
+@pytest.mark.parametrize("frame_type", codec.FRAME_TYPES, ids=lambda t: t.MESSAGE)
+@examples(300)
+def test_both_encoders_build_the_constructors_message_slot_for_slot(
+    kernel: str, frame_type: type, max_examples: int
+) -> None:
+    """The message each kernel builds without ``can.Message.__init__`` is the one the
+    constructor builds from its id and payload: every slot, value and type."""
+
+    @settings(
+        max_examples=max_examples,
+        deadline=None,
+        suppress_health_check=[HealthCheck.filter_too_much],
+    )
+    @given(frame=bus_frames(frame_type))
+    def check(frame: Any) -> None:
+        tx = codec.Sender(SENDER_OF[frame_type], kernel=kernel)
+        assert tx.kernel == kernel
+        msg = tx.encode(frame)
+        assert type(msg) is can.Message and msg.arbitration_id == tx.contract.frame_id(frame_type)
+        assert slot_values(msg) == slot_values(constructed(msg))
+        assert msg.data is not tx.encode(frame).data  # a new bytearray for every frame
 
     check()
 
