@@ -210,6 +210,24 @@ def test_both_encoders_build_the_constructors_message_slot_for_slot(
     check()
 
 
+@needs_c
+@pytest.mark.parametrize(
+    "slots",
+    [
+        ((("not a descriptor", 0),), classic_slots()[1]),
+        (classic_slots()[0], classic_slots()[1][:2]),
+        (classic_slots()[0], ("arbitration_id", "dlc", "data")),
+    ],
+    ids=["fixed", "too-few", "varying"],
+)
+def test_the_c_encoder_refuses_slots_that_are_no_member_descriptors(slots: Any) -> None:
+    """C sets slots through the descriptors it is given: anything else fails at once."""
+    from hil_bench.bus import _codecc  # type: ignore[attr-defined]
+
+    with pytest.raises((TypeError, ValueError), match="_codecc"):
+        _codecc.Tx((), {}, None, can.Message, slots, None)
+
+
 # -- receiving: any id, length, flags and payload ------------------------------------------
 
 IDS = sorted(m.frame_id for m in codec.contract().db.messages)
