@@ -1,12 +1,14 @@
 """A ``can.Message`` without its constructor: an encoded frame, or one passed on with a few
 fields changed (by a bus, a traffic log, a fault).
 
-python-can's constructor costs 3.4 µs a frame here against 0.7 for setting the slots (a
-tenth of the lock-step cycle for its three frames, and every frame is built once and copied
-once per receiver). Both builders here make the object the constructor makes for the same
-arguments (``check=False``): ``copy_message`` sets each slot by name, the C encoder
-(``_codecc.c``) sets them through ``classic_slots``. tests/bus/test_protocol.py compares
-each with the constructor over every slot python-can declares, so a slot it adds fails there.
+Every frame of the lock-step cycle is built once and copied once per receiver, and
+python-can's constructor (keywords, defaults, type checks) costs about twice what setting
+the slots does (0.58 against 0.31 µs a frame; from C, a whole encode 0.85 against 0.48 µs:
+benchmarks/bench_codec.py). Both builders here make the object the constructor makes for
+the same arguments (``check=False``): ``copy_message`` sets each slot by name, the C
+encoder (``_codecc.c``) sets them through ``classic_slots``. tests/bus/test_codec_kernel.py
+compares both with the constructor over every slot python-can declares, so a slot it adds
+fails there.
 """
 
 from __future__ import annotations
