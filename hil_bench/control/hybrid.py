@@ -73,6 +73,7 @@ from hil_bench.control import position, switching, torque, velocity
 from hil_bench.control.params import ControllerParams, TorqueChirp, TorqueSine, TorqueStep
 from hil_bench.control.switching import Phase
 from hil_bench.control.torque import FlatSegment
+from hil_bench.core.frozen import quick_init
 from hil_bench.core.transmission import (
     Pair,
     actuator_to_joint_torque,
@@ -93,7 +94,13 @@ class Mode(IntEnum):
 
 _MODE_NAME: tuple[str, str] = ("position", "torque")
 
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
+# ≈0.17 µs (the enum class's descriptor), and every step made four.
+_POSITION = Mode.POSITION
+_FREE, _CONTACT = Phase.FREE, Phase.CONTACT
 
+
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Measurement:
     """What the controller gets each cycle: joint angles and joint torque sensor readings.
@@ -108,6 +115,7 @@ class Measurement:
     sample: int | None = None
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class Reference:
     """The reference at this cycle; ``t_s`` is the only time the controller sees."""
@@ -117,6 +125,7 @@ class Reference:
     velocity_deg_s: Pair
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """One cycle's output. Pairs are (abduction, flexion) or (actuator1, actuator2)."""
@@ -149,6 +158,7 @@ class ControlEvent:
     detail: str = ""
 
 
+@quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)
 class ControllerState:
     """Everything the controller carries from one cycle to the next."""
@@ -405,7 +415,7 @@ def step(
         rp2 = reference.position_deg[1]
         rv2 = reference.velocity_deg_s[1]
 
-    if phase is Phase.FREE:
+    if phase is _FREE:
         if switching.contact_made(text_sel, c.direction, c.threshold):
             # Position output of this very cycle, before the switch: u_thr (bumpless).
             u_pre1, u_pre2 = _position_law(
@@ -436,7 +446,7 @@ def step(
                 events.append(
                     ControlEvent("switch", t_s, DOF_NAMES[1], "position", "torque", text2, detail)
                 )
-    elif phase is Phase.CONTACT:
+    elif phase is _CONTACT:
         count = switching.release_count(count, text_sel, c.direction, c.release_thr)
         if count >= c.release_cycles:
             phase = Phase.RELEASED
@@ -462,8 +472,8 @@ def step(
                 )
 
     # 4. Position law on every DoF, torque law on the torque-mode DoFs, u = S u_c + (I−S) u_f.
-    pos1 = mode1 is Mode.POSITION
-    pos2 = mode2 is Mode.POSITION
+    pos1 = mode1 is _POSITION
+    pos2 = mode2 is _POSITION
     u1, u2 = _position_law(
         c, rp1 - th1, rp2 - th2, rv1 - v1, rv2 - v2, _gravity(c, rp2), pos1, pos2
     )

@@ -31,6 +31,10 @@ from hil_bench.core.clock import Clock
 from hil_bench.faults.injection import Injection
 from hil_bench.output.trace import EventKind, Recorder
 
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
+# ≈0.17 µs (the enum class's descriptor), two a frame here.
+_CHECK_OK, _NOT_FOR_US = frames.Check.OK, frames.Check.NOT_FOR_US
+
 
 class LinkError(Exception):
     """The bus refused a frame, failed under the loop, or went bus-off."""
@@ -112,19 +116,28 @@ class Link:
     def answered(self, seq: int) -> bool:
         return self.meas_seq >= seq
 
+    def _bus_failed(self, exc: can.CanError) -> LinkError:
+        """The bus failed under the loop (interface down, gone)."""
+        return LinkError(f"CAN bus error on {self.bus_name}: {explain(exc)}")
+
     def _recv(self, timeout_s: float) -> can.Message | None:
         try:
             return self.bus.recv(timeout_s)
-        except can.CanError as exc:  # the bus failed under the loop (interface down, gone)
-            raise LinkError(f"CAN bus error on {self.bus_name}: {explain(exc)}") from exc
+        except can.CanError as exc:
+            raise self._bus_failed(exc) from exc
 
     def poll(self) -> None:
-        """Handle every frame already received."""
+        """Handle every frame already received (three receives a lock-step cycle: the
+        bus's ``recv`` is called here directly, ``_recv``'s error wrapping inlined)."""
+        recv, handle = self.bus.recv, self.handle
         while True:
-            msg = self._recv(0.0)
+            try:
+                msg = recv(0.0)
+            except can.CanError as exc:
+                raise self._bus_failed(exc) from exc
             if msg is None:
                 return
-            self.handle(msg)
+            handle(msg)
 
     def await_answer(self, seq: int, limit_ns: int, now_ns: Callable[[], int]) -> bool:
         """Receive until command ``seq`` is answered or ``now_ns()`` reaches ``limit_ns``."""
@@ -142,11 +155,12 @@ class Link:
             self._on_error_frame(msg)
             return
         rx = self.receiver.receive(msg)
-        if rx.check is frames.Check.NOT_FOR_US:
+        check = rx.check
+        if check is _NOT_FOR_US:
             return
         rec = self.rec
         self.frames_received += 1
-        if rx.check is not frames.Check.OK or rx.lost:
+        if check is not _CHECK_OK or rx.lost:
             self.inj.frame(rx, rec.cycle, rec.t_s)
         if self.canlog is not None:
             self.canlog.add(msg, is_rx=True, t_s=(self.clock.now_ns() - self._t0_ns) / 1e9)
