@@ -22,7 +22,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError, field_validator, model_validator
 
-from hil_bench.core.declared import Declared, param
+from hil_bench.core.declared import Declared, param, section
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 from hil_bench.core.yamlsource import YamlSourceError, load_file
 
@@ -457,15 +457,15 @@ class InitialParams(Declared):
 class PlantParams(Declared):
     """Everything the plant and the sensors need; one frozen, validated object."""
 
-    actuator1: ActuatorParams = ActuatorParams()
-    actuator2: Actuator2Params = Actuator2Params()
-    joint: JointParams = JointParams()
-    transmission: TransmissionParams = TransmissionParams()
-    gravity: GravityParams = GravityParams()
-    plate: PlateParams = PlateParams()
-    stops: StopParams = StopParams()
-    sensors: SensorParams = SensorParams()
-    initial: InitialParams = InitialParams()
+    actuator1: ActuatorParams = section(doc="actuator 1 (motor, current loop, gear)")
+    actuator2: Actuator2Params = section(doc="actuator 2 (motor, current loop, gear)")
+    joint: JointParams = section(doc="the two joints, link side")
+    transmission: TransmissionParams = section(doc="series compliance between motors and link")
+    gravity: GravityParams = section(doc="gravity on the link")
+    plate: PlateParams = section(doc="the glass plate")
+    stops: StopParams = section(doc="hard stops at the joint ranges")
+    sensors: SensorParams = section(doc="the encoders and joint torque sensors")
+    initial: InitialParams = section(doc="where the joints start")
     substeps: int = param(
         10,
         unit="1",

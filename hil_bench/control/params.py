@@ -38,7 +38,14 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
 
-from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, form_tag, param
+from hil_bench.core.declared import (
+    MAX_RUN_S,
+    MIN_DURATION_S,
+    Declared,
+    form_tag,
+    param,
+    section,
+)
 
 DoFName = Literal["abduction", "flexion"]
 
@@ -370,12 +377,12 @@ class ControllerParams(Declared):
     kind: Literal["hybrid", "conventional"] = param(
         "hybrid", unit="", doc="hybrid = paper's Controller 2, conventional = Controller 1"
     )
-    gains: Gains = param(Gains(), unit="", doc="gains")
-    contact: ContactParams = param(ContactParams(), unit="", doc="switching and contact loss")
-    gravity_model: GravityModel = param(GravityModel(), unit="", doc="controller's ĝ(θ)")
-    velocity_filter: VelocityFilter = param(VelocityFilter(), unit="", doc="velocity estimate")
-    ingredients: Ingredients = param(Ingredients(), unit="", doc="Controller 1 vs 2")
-    actuators: ActuatorModel = param(ActuatorModel(), unit="", doc="per-actuator model")
+    gains: Gains = section(doc="gains")
+    contact: ContactParams = section(doc="switching and contact loss")
+    gravity_model: GravityModel = section(doc="controller's ĝ(θ)")
+    velocity_filter: VelocityFilter = section(doc="velocity estimate")
+    ingredients: Ingredients = section(doc="Controller 1 vs 2")
+    actuators: ActuatorModel = section(doc="per-actuator model")
     integrator_clamp_nmm: float = param(
         600.0,
         unit="N·mm",

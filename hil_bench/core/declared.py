@@ -30,10 +30,16 @@ class Declared(BaseModel):
 
     No float is NaN or infinite (``allow_inf_nan=False``): YAML's ``.nan``/``.inf``
     would pass every ``gt``/``le`` bound check and break the run far from the file.
+
+    A model's validator is built when it first validates (``defer_build``), not when its
+    module is imported: a run validates one ``Scenario`` (whose validator holds every
+    section's), and building each of the ≈60 models at import cost start-up ≈30 ms
+    (benchmarks/bench_command.py). A section's default is therefore a factory
+    (``section``): an instance default would build its model at import.
     """
 
     model_config = ConfigDict(
-        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
+        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False, defer_build=True
     )
 
 
@@ -57,6 +63,16 @@ def param(
         description=doc,
         json_schema_extra={"unit": unit},
     )
+
+
+def section(*, doc: str) -> Any:
+    """Declare a nested parameter set whose default is the set's own defaults.
+
+    The default is the empty mapping, validated (``validate_default``) by the enclosing
+    model's validator: a factory such as ``Gains`` would build ``Gains``' own validator
+    on first use, and an instance would build it at import.
+    """
+    return Field(default={}, description=doc, json_schema_extra={"unit": ""})
 
 
 def form_tag(value: Any, forms: tuple[tuple[str, str | None, type[BaseModel]], ...]) -> str | None:

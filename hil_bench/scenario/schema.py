@@ -30,7 +30,14 @@ from pydantic import (
 from firmware_emulator.dsp import DspConfig
 from firmware_emulator.params import PlantParams
 from hil_bench.control.params import TORQUE_SEGMENT_TAGS, ControllerParams, KeyedProblems
-from hil_bench.core.declared import MAX_RUN_S, MIN_DURATION_S, Declared, form_tag, param
+from hil_bench.core.declared import (
+    MAX_RUN_S,
+    MIN_DURATION_S,
+    Declared,
+    form_tag,
+    param,
+    section,
+)
 from hil_bench.core.transmission import JOINT_RANGE_DEG
 from hil_bench.core.yamlsource import (
     KeyPath,
@@ -351,7 +358,7 @@ class HostSettings(Declared):
         le=10_000,
         doc="hold the last valid measurement at most this many cycles, then stop safely",
     )
-    plausibility: PlausibilityParams = Field(default_factory=PlausibilityParams)
+    plausibility: PlausibilityParams = section(doc="the host's plausibility checks")
     enable_timeout_ms: float = param(
         500.0,
         unit="ms",
@@ -402,7 +409,7 @@ class HostSettings(Declared):
         le=20,
         doc="host-side: a joint this far outside its range aborts the run (before the DSP's 3)",
     )
-    realtime: RealtimeSettings = Field(default_factory=RealtimeSettings)
+    realtime: RealtimeSettings = section(doc="real-time scheduling")
 
 
 class BusSection(Declared):
@@ -427,14 +434,14 @@ class Scenario(Declared):
     period_us: int = param(1000, unit="us", ge=250, le=20_000, doc="control period")
     mode: Literal["lockstep", "realtime"] = "lockstep"
     seed: int = param(0, unit="", ge=0, le=2**32 - 1, doc="sensor noise and fault seed")
-    controller: ControllerParams = Field(default_factory=ControllerParams)
-    reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
-    plant: PlantParams = Field(default_factory=PlantParams)
-    dsp: DspConfig = Field(default_factory=DspConfig)
-    host: HostSettings = Field(default_factory=HostSettings)
+    controller: ControllerParams = section(doc="the controller")
+    reference: ReferenceSpec = section(doc="the joints' references")
+    plant: PlantParams = section(doc="the plant")
+    dsp: DspConfig = section(doc="the emulated DSP")
+    host: HostSettings = section(doc="the host runner")
     bus: BusSection | None = None
     faults: list[FaultSpec] = Field(default_factory=list)
-    expect: Expect = Field(default_factory=Expect)
+    expect: Expect = section(doc="the checks")
 
     @property
     def cycles(self) -> int:
