@@ -13,6 +13,17 @@ cycle's compute time, read the same way in any checkout; the recording and the
 traffic log on). With ``--checkout``, the runs of every checkout
 alternate, so a shared machine's load hits them alike; each checkout runs from
 its own source tree (``PYTHONPATH``) with this interpreter's packages.
+
+*Bytecode* says how the measured interpreters got their code. ``--bytecode cached``
+(the default) runs them as a user's machine does (Python writes ``.pyc`` files and reads
+them on the next run): ``PYTHONDONTWRITEBYTECODE`` unset, the cache in a private
+``PYTHONPYCACHEPREFIX`` (no checkout is written), filled by one untimed run of each
+checkout first. ``--bytecode source`` sets ``PYTHONDONTWRITEBYTECODE=1`` and an empty
+cache: every module that is not frozen into the interpreter is compiled from source on
+every run (the packages too), the worst case. The *pyc* column counts the checkout's
+own modules (not its virtual environment's) that the measured process imported with a
+current ``.pyc`` in its cache, of all it imported: every one with ``cached``, none with
+``source``.
 """
 
 from __future__ import annotations
@@ -40,15 +51,41 @@ else:  # an older checkout
         pass
 own = resource.getrusage(resource.RUSAGE_SELF)
 kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-import os, hil_bench
-assert hil_bench.__file__.startswith(os.environ["PYTHONPATH"]), hil_bench.__file__
+import importlib.util, os, hil_bench
+root = os.environ["PYTHONPATH"]
+assert hil_bench.__file__.startswith(root), hil_bench.__file__
+ours = cached = 0
+for m in list(sys.modules.values()):
+    src = getattr(m, "__file__", None) or ""
+    if not (src.startswith(root) and src.endswith(".py")) or src.startswith(sys.prefix):
+        continue
+    ours += 1
+    try:  # a timestamp-checked .pyc is current if it records the source's mtime and size
+        with open(importlib.util.cache_from_source(src), "rb") as f:
+            head = f.read(16)
+        st = os.stat(src)
+        ok = head[4:8] == bytes(4) and int.from_bytes(head[8:12], "little") == int(st.st_mtime)
+        cached += ok and int.from_bytes(head[12:16], "little") == st.st_size & 0xFFFFFFFF
+    except OSError:
+        pass
 print(time.perf_counter() - t0, own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime)
+print(f"{cached}/{ours}", int(sys.flags.dont_write_bytecode))
 """
 
 
-def one_run(checkout: Path) -> tuple[float, float, float, float, float]:
+def bytecode_env(mode: str, cache: Path) -> dict[str, str]:
+    """The environment for ``mode``: ``cached`` writes and reads .pyc in ``cache``."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    if mode == "source":
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env["PYTHONPYCACHEPREFIX"] = str(cache)
+    return env
+
+
+def one_run(checkout: Path, env_: dict[str, str]) -> tuple[float, float, float, float, float, str]:
+    """One measured command: wall s, own and writer CPU s, run and loop ×, and the pyc count."""
     with tempfile.TemporaryDirectory() as out:
-        env = {**os.environ, "PYTHONPATH": str(checkout)}
+        env = {**env_, "PYTHONPATH": str(checkout)}
         scenario = checkout / "scenarios" / "glass_plate_contact.yaml"
         args = ["run", str(scenario), "-q", "--out", out]
         done = subprocess.run(
@@ -59,32 +96,49 @@ def one_run(checkout: Path) -> tuple[float, float, float, float, float]:
             text=True,
             check=True,
         )
-        wall_s, own_s, writer_s = map(float, done.stdout.split()[-3:])
+        *_, times, flags = done.stdout.splitlines()
+        wall_s, own_s, writer_s = map(float, times.split())
+        pyc, dont_write = flags.split()
+        assert dont_write == env.get("PYTHONDONTWRITEBYTECODE", "0"), flags
         (report,) = Path(out).glob("*/report.json")
         timing = json.loads(report.read_text())["timing"]
         loop = timing["period_us"] / timing["loop_us"]["mean"]
-        return wall_s, own_s, writer_s, timing["realtime_factor"], loop
+        return wall_s, own_s, writer_s, timing["realtime_factor"], loop, pyc
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--checkout", type=Path, action="append", default=[])
+    ap.add_argument(
+        "--bytecode",
+        choices=("cached", "source"),
+        default="cached",
+        help="cached: .pyc written and read, as Python does by default (after one untimed "
+        "run per checkout); source: PYTHONDONTWRITEBYTECODE=1, every module compiled",
+    )
     a = ap.parse_args()
     checkouts = [ROOT, *(c.resolve() for c in a.checkout)]
-    print(
-        "| checkout | wall s | own CPU s | writer CPU s | run × real time | loop × | load avg |\n"
-        "|---|---|---|---|---|---|---|"
-    )
-    for _ in range(a.runs):
-        for c in checkouts:
-            wall_s, own_s, writer_s, factor, loop = one_run(c)
-            load = os.getloadavg()[0]
-            print(
-                f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {factor:.1f} "
-                f"| {loop:.1f} | {load:.1f} |",
-                flush=True,
-            )
+    with tempfile.TemporaryDirectory() as caches:
+        # one cache per checkout: two checkouts' modules share their paths below the root
+        envs = [bytecode_env(a.bytecode, Path(caches) / str(i)) for i in range(len(checkouts))]
+        if a.bytecode == "cached":
+            for c, env in zip(checkouts, envs, strict=True):
+                one_run(c, env)  # writes the cache, as a user's first run does
+        print(
+            f"bytecode: {a.bytecode}\n"
+            "| checkout | wall s | own CPU s | writer CPU s | run × real time | loop × | pyc "
+            "| load avg |\n|---|---|---|---|---|---|---|---|"
+        )
+        for _ in range(a.runs):
+            for c, env in zip(checkouts, envs, strict=True):
+                wall_s, own_s, writer_s, factor, loop, pyc = one_run(c, env)
+                load = os.getloadavg()[0]
+                print(
+                    f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {factor:.1f} "
+                    f"| {loop:.1f} | {pyc} | {load:.1f} |",
+                    flush=True,
+                )
     return 0
 
 

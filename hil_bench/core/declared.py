@@ -32,10 +32,10 @@ class Declared(BaseModel):
     would pass every ``gt``/``le`` bound check and break the run far from the file.
 
     A model's validator is built when it first validates (``defer_build``), not when its
-    module is imported: a run validates one ``Scenario`` (whose validator holds every
-    section's), and building each of the ≈60 models at import cost start-up ≈30 ms
-    (benchmarks/bench_command.py). A section's default is therefore a factory
-    (``section``): an instance default would build its model at import.
+    module is imported: a run validates one ``Scenario``, whose validator holds every
+    section's, and building each of the ≈64 models at import cost ≈60 ms of start-up
+    against ≈30 ms for Scenario's alone. A section therefore defaults to the empty
+    mapping (``section``): an instance default would build its model at import.
     """
 
     model_config = ConfigDict(
