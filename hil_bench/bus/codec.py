@@ -37,24 +37,26 @@ from C. The fast path is its reference, frame by frame (tests/bus/test_codec_ker
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import operator
 import types
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
-import cantools
-from cantools.database.conversion import (
-    BaseConversion,
-    IdentityConversion,
-    LinearConversion,
-    NamedSignalConversion,
-)
 
-from hil_bench.bus.e2e import COUNTER_SIGNAL, CRC_SIGNAL, crc8, data_id, profile2_crc
+from hil_bench.bus.dbctable import (
+    DbcTable,
+    MessageInfo,
+    SignalLayout,
+    Unsupported,
+    load_table,
+    message_layouts,
+    signal_layout,
+)
+from hil_bench.bus.e2e import COUNTER_SIGNAL, CRC_SIGNAL, crc8, profile2_crc
 from hil_bench.bus.frames import (
     FAULT_NAMES,
     FRAME_TYPES,
@@ -81,6 +83,9 @@ from hil_bench.bus.frames import (
 from hil_bench.core.kernel_choice import load_codec_kernel
 from hil_bench.core.shipped import DBC_PATH
 
+if TYPE_CHECKING:
+    import cantools
+
 __all__ = [
     "CODEC_KERNEL",
     "DBC_PATH",
@@ -106,118 +111,17 @@ __all__ = [
     "Receiver",
     "Sender",
     "SensorStatus",
+    "SignalLayout",
+    "Unsupported",
     "contract",
     "fault_names",
+    "message_layouts",
+    "signal_layout",
 ]
 
 
-class Unsupported(ValueError):
-    """A DBC feature the fast path cannot reproduce exactly: the message stays on cantools."""
-
-
-@dataclass(frozen=True, slots=True)
-class SignalLayout:
-    """One signal as cantools packs it: payload bits ``start .. start+length-1`` (Intel order).
-
-    ``scale`` and ``offset`` are cantools' own objects (an ``int`` stays an
-    ``int``); an identity conversion has scale 1 and offset 0, so one formula
-    serves both and gives values of cantools' value and type.
-    """
-
-    name: str
-    start: int
-    length: int
-    signed: bool
-    linear: bool  # False: identity conversion, the raw value is the physical value
-    scale: float
-    offset: float
-    minimum: float | None
-    maximum: float | None
-
-    @property
-    def mask(self) -> int:
-        return (1 << self.length) - 1
-
-    @property
-    def half(self) -> int:
-        """The sign bit's weight for a signed signal (sign-extension: ``(r ^ h) - h``), else 0."""
-        return 1 << (self.length - 1) if self.signed else 0
-
-    def raw_fits(self, raw: int) -> bool:
-        """Whether cantools (bitstruct) would pack ``raw`` without an ``OverflowError``."""
-        lo = -self.half
-        return lo <= raw <= lo + self.mask
-
-    def to_raw(self, value: float) -> int:
-        """cantools' ``numeric_scaled_to_raw`` for this conversion."""
-        return round((value - self.offset) / self.scale)
-
-
-def signal_layout(signal: cantools.database.can.Signal) -> SignalLayout:
-    """The layout of ``signal``, or ``Unsupported`` if the fast path cannot match cantools."""
-    name = signal.name
-    conv = signal.conversion
-    if signal.byte_order != "little_endian":
-        raise Unsupported(f"signal {name}: big-endian (Motorola) byte order")
-    if conv.is_float:
-        raise Unsupported(f"signal {name}: IEEE float")
-    if signal.is_multiplexer or signal.multiplexer_ids is not None:
-        raise Unsupported(f"signal {name}: multiplexed")
-    kind = type(conv)
-    if kind is NamedSignalConversion:
-        # Choices change nothing with decode_choices=False: cantools delegates to the
-        # conversion its factory picks for (scale, offset); pick it the same way.
-        kind = type(BaseConversion.factory(scale=conv.scale, offset=conv.offset))
-    scale: float
-    offset: float
-    if kind is IdentityConversion:
-        linear, scale, offset = False, 1, 0
-    elif kind is LinearConversion and conv.scale != 0:
-        linear, scale, offset = True, conv.scale, conv.offset
-    else:  # LinearIntegerConversion rounds through divmod; not worth a second code path
-        raise Unsupported(f"signal {name}: {kind.__name__} scaling")
-    if signal.length < 1:
-        raise Unsupported(f"signal {name}: length {signal.length}")
-    return SignalLayout(
-        name,
-        int(signal.start),
-        int(signal.length),
-        bool(signal.is_signed),
-        linear,
-        scale,
-        offset,
-        signal.minimum,
-        signal.maximum,
-    )
-
-
-def message_layouts(message: cantools.database.can.Message) -> dict[str, SignalLayout]:
-    """Every signal's layout; ``Unsupported`` for containers, multiplexing, overlaps."""
-    if message.is_container:
-        raise Unsupported(f"{message.name}: container message")
-    if message.is_multiplexed():
-        raise Unsupported(f"{message.name}: multiplexed message")
-    out: dict[str, SignalLayout] = {}
-    used = 0
-    for signal in message.signals:
-        lay = signal_layout(signal)
-        field_bits = lay.mask << lay.start
-        if lay.start < 0 or lay.start + lay.length > 8 * int(message.length):
-            raise Unsupported(f"{message.name}.{lay.name}: outside the payload")
-        if used & field_bits:
-            raise Unsupported(f"{message.name}.{lay.name}: overlaps another signal")
-        used |= field_bits
-        out[lay.name] = lay
-    for name, start, length in (CRC_SIGNAL, COUNTER_SIGNAL):
-        e2e = out.get(name)
-        if e2e is None or (e2e.start, e2e.length, e2e.signed, e2e.linear) != (
-            start,
-            length,
-            False,
-            False,
-        ):
-            raise Unsupported(f"{message.name}: {name} is not at {start}|{length}@1+ (profile 2)")
-    return out
+# ``SignalLayout``, ``signal_layout``, ``message_layouts`` and ``Unsupported`` live in
+# ``hil_bench.bus.dbctable``, which caches the layouts; they are this module's names too.
 
 
 def _range(lay: SignalLayout) -> tuple[float, float]:
@@ -523,12 +427,14 @@ class FrameCodec:
     reproduce exactly.
     """
 
-    def __init__(self, spec: FrameSpec, message: cantools.database.can.Message) -> None:
+    def __init__(self, spec: FrameSpec, message: MessageInfo) -> None:
         self.spec = spec
-        self.frame_id = int(message.frame_id)
-        self.length = int(message.length)
-        self.data_id = data_id(message)
-        layouts = message_layouts(message)
+        self.frame_id = message.frame_id
+        self.length = message.length
+        self.data_id = message.data_id
+        if message.layouts is None:
+            raise Unsupported(message.unsupported)
+        layouts = message.layouts
         mapped = {CRC_SIGNAL[0], COUNTER_SIGNAL[0], *spec.signals}
         if set(layouts) != mapped:
             raise Unsupported(
@@ -557,38 +463,60 @@ class FrameCodec:
 class Contract:
     """The DBC loaded once: messages by name and id, their E2E data IDs, senders, codecs.
 
+    ``table`` is what the codecs are built from (``hil_bench.bus.dbctable``, cached
+    beside the DBC): ``messages`` and ``ids`` hold its ``MessageInfo`` by name and id.
+    ``db`` is cantools' database, and ``by_name``/``by_id`` its messages, parsed when first
+    read (the oracle, ``hil-bench dbc``), so that a run never imports cantools.
     ``codecs`` holds the fast codec of every frame type the DBC supports;
     ``fallbacks`` names the messages left on the cantools oracle, with the reason.
     """
 
     def __init__(self, path: Path | str = DBC_PATH) -> None:
         self.path = Path(path)
-        db = cantools.database.load_file(str(self.path), strict=True)
-        if not isinstance(db, cantools.database.can.Database):
-            raise ValueError(f"{self.path}: not a CAN database")
-        self.db: cantools.database.can.Database = db
-        self.by_name = {m.name: m for m in self.db.messages}
-        self.by_id = {m.frame_id: m for m in self.db.messages}
-        self.data_id: dict[int, int] = {m.frame_id: data_id(m) for m in self.db.messages}
+        self.table: DbcTable
+        self.table, db = load_table(self.path)
+        if db is not None:
+            self.db = db  # parsed already: ``db`` is not parsed twice
+        self.messages = {m.name: m for m in self.table.messages}
+        self.ids = {m.frame_id: m for m in self.table.messages}
+        self.data_id: dict[int, int] = {m.frame_id: m.data_id for m in self.table.messages}
         self.type_by_name: dict[str, type[Frame]] = {t.MESSAGE: t for t in FRAME_TYPES}
-        missing = set(self.type_by_name) - set(self.by_name)
+        missing = set(self.type_by_name) - set(self.messages)
         if missing:
             raise ValueError(f"{self.path}: DBC lacks messages {sorted(missing)}")
         self.fallbacks: dict[str, str] = {}
         self.codecs: dict[type[Frame], FrameCodec] = {}
         for spec in SPECS:
             try:
-                self.codecs[spec.frame_type] = FrameCodec(spec, self.by_name[spec.message])
+                self.codecs[spec.frame_type] = FrameCodec(spec, self.messages[spec.message])
             except Unsupported as e:
                 self.fallbacks[spec.message] = str(e)
-        self.oracle = CantoolsOracle(self)
+
+    @functools.cached_property
+    def db(self) -> cantools.database.can.Database:
+        """cantools' database of the DBC (parsed on first use)."""
+        from hil_bench.bus.dbctable import parse
+
+        return parse(self.path)
+
+    @functools.cached_property
+    def by_name(self) -> dict[str, cantools.database.can.Message]:
+        return {m.name: m for m in self.db.messages}
+
+    @functools.cached_property
+    def by_id(self) -> dict[int, cantools.database.can.Message]:
+        return {m.frame_id: m for m in self.db.messages}
+
+    @functools.cached_property
+    def oracle(self) -> CantoolsOracle:
+        return CantoolsOracle(self)
 
     def frame_id(self, frame_type: type[Frame]) -> int:
-        return int(self.by_name[frame_type.MESSAGE].frame_id)
+        return self.messages[frame_type.MESSAGE].frame_id
 
     def sent_by(self, node: str) -> set[int]:
         """Arbitration ids of the messages ``node`` transmits."""
-        return {m.frame_id for m in self.db.messages if node in m.senders}
+        return {m.frame_id for m in self.table.messages if node in m.senders}
 
     def crc(self, frame_id: int, payload: bytes | bytearray, counter: int) -> int:
         """Profile 2 CRC: over bytes 1.. and the data ID chosen by ``counter``."""
@@ -667,9 +595,11 @@ def _kind_code(kind: type) -> tuple[int, dict[int, Any] | None]:
     return 2, {}
 
 
-def _field_tables(codec_: FrameCodec, message: cantools.database.can.Message) -> tuple[Any, ...]:
+def _field_tables(codec_: FrameCodec, message: MessageInfo) -> tuple[Any, ...]:
     """Each field of ``codec_``'s frame for C: attribute, shape, fast-path packer, signals."""
-    layouts = message_layouts(message)
+    layouts = message.layouts
+    if layouts is None:
+        raise Unsupported(message.unsupported)
     out: list[tuple[Any, ...]] = []
     for fm, (_, pack) in zip(codec_.spec.fields, codec_.packs, strict=True):
         code = _BIT_CODE if fm.shape == "bits" else _RULE_CODE[fm.rule]
@@ -709,8 +639,8 @@ def _plan_table(
     c: Contract, frame_type: Any, fid: int, codec_: FrameCodec | None, code: Any
 ) -> tuple[Any, ...]:
     """One message for C: its frame, id, DLC, data ID, and either its fields or ``code``."""
-    message = c.by_id[fid]
-    length = int(message.length)
+    message = c.ids[fid]
+    length = message.length
     if not 2 <= length <= 8:
         raise Unsupported(f"{message.name}: DLC {length} (C holds 2..8)")
     fields_, descrs = None, None
@@ -748,10 +678,10 @@ class Sender:
         # ``pack(sender, frame, counter)``: the fast path's, or the oracle's).
         self._plans: dict[type[Frame], tuple[int, int, int, int, Callable[..., int]]] = {}
         for t in FRAME_TYPES:
-            m = c.by_name[t.MESSAGE]
+            m = c.messages[t.MESSAGE]
             codec = c.codecs.get(t)
             pack = codec._pack if codec is not None and not oracle else _oracle_pack(c)
-            fid = int(m.frame_id)
+            fid = m.frame_id
             self._plans[t] = (fid, int(m.length), c.data_id[fid], 8 * (m.length - 1), pack)
         #: The codec this sender runs, ``"c"`` or ``"python"`` (``kernel``: None is
         #: ``CODEC_KERNEL``; ``oracle`` is always Python).
@@ -821,8 +751,8 @@ class Receiver:
         self._plans: dict[int, tuple[int, int, int, Callable[[int, int], Frame]]] = {}
         compiled = _kernel_module(kernel, oracle)
         tables: list[tuple[Any, ...]] = []
-        for m in c.db.messages:
-            fid = int(m.frame_id)
+        for m in c.table.messages:
+            fid = m.frame_id
             if fid in self._own:
                 continue
             t = c.type_by_name.get(m.name)
@@ -831,7 +761,7 @@ class Receiver:
             if t is not None:
                 codec = c.codecs.get(t) if not oracle else None
                 decode = codec.unpack if codec is not None else _oracle_decode(c, t)
-            self._plans[fid] = (int(m.length), c.data_id[fid], 8 * (m.length - 1), decode)
+            self._plans[fid] = (m.length, c.data_id[fid], 8 * (m.length - 1), decode)
             if compiled is not None:
                 tables.append((t or object, fid, codec, decode))
         #: The codec this receiver runs, ``"c"`` or ``"python"`` (as ``Sender.kernel``).
@@ -926,7 +856,7 @@ def _oracle_pack(c: Contract) -> Callable[[Any, Any, int], int]:
 
 
 def _oracle_decode(c: Contract, t: type[Frame]) -> Callable[[int, int], Frame]:
-    length = int(c.by_name[t.MESSAGE].length)
+    length = c.messages[t.MESSAGE].length
     return lambda x, counter: c.oracle.frame(t, x.to_bytes(length, "little"), counter)
 
 

@@ -13,9 +13,12 @@ CRCs a 1 ms cycle with the cantools helper cost a third of the lock-step budget.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import anycrc
-import cantools
+
+if TYPE_CHECKING:
+    import cantools
 
 #: The attribute that holds a message's data ID.
 DATA_ID_ATTRIBUTE = "E2EDataId"

@@ -117,7 +117,7 @@ def _read_one(path: Path) -> tuple[list[tuple[float, int, object]], int, int]:
             f"{path}: not a readable CAN log ({type(exc).__name__}: {exc})"
         ) from None
     host_ids = codec.contract().sent_by("HOST")
-    ours = set(codec.contract().by_id)
+    ours = set(codec.contract().ids)
     # A log may have gaps: accept any counter step, the pairing below needs only valid frames.
     from_host = codec.Receiver("FINGER_DSP", max_counter_gap=15)
     from_dsp = codec.Receiver("HOST", max_counter_gap=15)
@@ -153,7 +153,7 @@ def read_cycles(paths: list[Path], *, period_s: float = 1e-3) -> CycleData:
         if seen == 0:
             raise LogDataError(
                 f"{path}: no frame of this bench's CAN contract (ids "
-                f"{', '.join(hex(i) for i in sorted(codec.contract().by_id))}): "
+                f"{', '.join(hex(i) for i in sorted(codec.contract().ids))}): "
                 "a log of another DBC?"
             )
         if valid < MIN_VALID_SHARE * seen:

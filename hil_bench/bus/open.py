@@ -200,7 +200,7 @@ def _multicasts(interface: str) -> bool:
 
 def contract_filters() -> list[dict[str, Any]]:
     """python-can filters passing exactly the DBC's (standard, 11-bit) ids."""
-    ids = sorted(m.frame_id for m in contract().db.messages)
+    ids = sorted(contract().ids)
     return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
 
 

@@ -58,9 +58,8 @@ def logged_channel(path: Path, channel: str) -> str:
 
 def dbc_bitrate() -> int:
     """The contract's bit rate (the DBC's ``Baudrate`` attribute), 1 Mbit/s without one."""
-    dbc = contract().db.dbc
-    attr = dbc.attributes.get("Baudrate") if dbc is not None else None
-    return int(attr.value) if attr is not None else 1_000_000
+    bitrate = contract().table.bitrate
+    return bitrate if bitrate is not None else 1_000_000
 
 
 class WireTimeline:

@@ -78,7 +78,7 @@ class _BusFault(_Fault):
             return None
         if not value:
             raise ValueError("an empty list affects nothing; omit messages for all frames")
-        known = set(contract().by_name)
+        known = set(contract().messages)
         direction = info.data.get("direction", "to_host")
         for name in value:
             if name not in known:
@@ -92,7 +92,7 @@ class _BusFault(_Fault):
     def frame_ids(self) -> frozenset[int] | None:
         if self.messages is None:
             return None
-        by_name = contract().by_name
+        by_name = contract().messages
         return frozenset(int(by_name[n].frame_id) for n in self.messages)
 
 
@@ -170,8 +170,8 @@ class BusFlood(_BusFault):
     @field_validator("arbitration_id")
     @classmethod
     def _unknown_id(cls, value: int) -> int:
-        if value in contract().by_id:
-            name = contract().by_id[value].name
+        if value in contract().ids:
+            name = contract().ids[value].name
             raise ValueError(f"0x{value:03X} is {name} in the DBC; a flood uses an unknown id")
         return value
 

@@ -250,7 +250,7 @@ def test_a_message_c_refuses_is_packed_by_the_python_path_from_c(tmp_path: Path)
     assert set(c.fallbacks) == {"ACTUATOR_CMD"} and codec.Encoders in c.codecs
     fid = c.frame_id(codec.Encoders)
     with pytest.raises(codec.Unsupported, match="scale 1"):
-        codec._field_tables(c.codecs[codec.Encoders], c.by_id[fid])
+        codec._field_tables(c.codecs[codec.Encoders], c.ids[fid])
     cases = [
         ("HOST", "FINGER_DSP", codec.ActuatorCommand((5000.0, 1.25), (1, 0))),
         ("FINGER_DSP", "HOST", codec.Encoders((12.5, -9000.0), 3)),

@@ -37,5 +37,6 @@ def test_the_emulator_loads_no_part_of_the_bench_but_the_contract():
     loaded = set(done.stdout.split())
     allowed = {"hil_bench", "hil_bench.bus", "hil_bench.bus.codec", "hil_bench.bus.frames"}
     allowed |= {"hil_bench.bus.e2e", "hil_bench.bus._codecc", "hil_bench.core"}  # C: codec's
+    allowed.add("hil_bench.bus.dbctable")  # the DBC's table, the codec is built from
     assert "hil_bench.bus.codec" in loaded  # the check sees the emulator's imports at all
     assert {m for m in loaded if not m.startswith("hil_bench.core.")} <= allowed, loaded
