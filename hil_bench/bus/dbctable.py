@@ -1,13 +1,14 @@
 """What the codec needs from the DBC, derived once from cantools' parse and cached.
 
 A run needs each message's id, length, senders and E2E data ID, and each signal's layout
-(``SignalLayout``); importing cantools and parsing the DBC cost the main job's start-up
-≈40 ms, more than the rest of the codec's set-up. ``load_table`` derives that table from
-cantools' parse (``derive``, the reference) and keeps it in a JSON file beside the DBC,
-in ``__pycache__`` as Python keeps bytecode: keyed by the DBC's sha256, this module's
-format and cantools' version, written atomically where the directory is writable. A
-cache that is missing, stale, unreadable or malformed is never used: the DBC is parsed
-again. Anything else (the oracle, ``hil-bench dbc``) reads cantools' database itself.
+(``SignalLayout``); importing cantools and parsing the DBC were ≈6 % of the main job's
+instructions up to its first cycle, more than the rest of the codec's set-up.
+``load_table`` derives that table from cantools' parse (``derive``, the reference) and
+keeps it in a JSON file beside the DBC, in ``__pycache__`` as Python keeps bytecode:
+keyed by the DBC's sha256, this module's format and cantools' version, written
+atomically where the directory is writable. A cache that is missing, stale, unreadable
+or malformed is never used: the DBC is parsed again. Anything else (the oracle,
+``hil-bench dbc``) reads cantools' database itself.
 """
 
 from __future__ import annotations

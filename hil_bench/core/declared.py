@@ -33,8 +33,8 @@ class Declared(BaseModel):
 
     A model's validator is built when it first validates (``defer_build``), not when its
     module is imported: a run validates one ``Scenario``, whose validator holds every
-    section's, and building each of the ≈64 models at import cost ≈60 ms of start-up
-    against ≈30 ms for Scenario's alone. A section therefore defaults to the empty
+    section's, so the ≈64 models' own validators are never built (1.6 % of the main
+    job's instructions up to its first cycle). A section therefore defaults to the empty
     mapping (``section``): an instance default would build its model at import.
     """
 
