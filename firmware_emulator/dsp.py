@@ -42,8 +42,8 @@ from hil_bench.core.declared import Declared, param
 Pair = tuple[float, float]
 TimeMode = Literal["lockstep", "realtime"]
 
-# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
-# ≈0.17 µs (the enum class's descriptor), and one command's path made a dozen of them.
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup goes
+# through the enum class's descriptor, and one command's path made a dozen of them.
 _BOOT, _READY = frames.DspState.BOOT, frames.DspState.READY
 _ENABLED, _FAULT = frames.DspState.ENABLED, frames.DspState.FAULT
 _CHECK_OK, _NOT_FOR_US = frames.Check.OK, frames.Check.NOT_FOR_US

@@ -458,9 +458,10 @@ static PyObject *classic_message(Tx *self, PyObject *fid, const char *buf, int l
     PyObject *msg = tp->tp_alloc(tp, 0);
     if (msg == NULL)
         return NULL;
-    PyObject *dlc = PyLong_FromLong(len), *data = PyByteArray_FromStringAndSize(buf, len);
+    PyObject *dlc = PyLong_FromLong(len);
+    PyObject *data = dlc == NULL ? NULL : PyByteArray_FromStringAndSize(buf, len);
     PyObject *vals[3] = {fid, dlc, data};
-    if (dlc == NULL || data == NULL)
+    if (data == NULL) /* no second call with an exception pending */
         goto fail;
     for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(self->fixed); i++) {
         PyObject *pair = PyTuple_GET_ITEM(self->fixed, i), *d = PyTuple_GET_ITEM(pair, 0);

@@ -2,13 +2,12 @@
 fields changed (by a bus, a traffic log, a fault).
 
 Every frame of the lock-step cycle is built once and copied once per receiver, and
-python-can's constructor (keywords, defaults, type checks) costs about twice what setting
-the slots does (0.58 against 0.31 µs a frame by timeit; a whole C encode 0.85 against 0.48 µs,
-benchmarks/bench_codec.py). Both builders here make the object the constructor makes for
-the same arguments (``check=False``): ``copy_message`` sets each slot by name, the C
-encoder (``_codecc.c``) sets them through ``classic_slots``. tests/bus/test_codec_kernel.py
-compares both with the constructor over every slot python-can declares, so a slot it adds
-fails there.
+python-can's constructor (keywords, defaults, type checks) costs more than setting the
+slots does (``python benchmarks/bench_codec.py`` times whole encodes). Both builders
+here make the object the constructor makes for the same arguments (``check=False``):
+``copy_message`` sets each slot by name, the C encoder (``_codecc.c``) sets them
+through ``classic_slots``. tests/bus/test_codec_kernel.py compares both with the
+constructor over every slot python-can declares, so a slot it adds fails there.
 """
 
 from __future__ import annotations

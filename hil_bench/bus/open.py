@@ -41,15 +41,15 @@ UDP_MULTICAST_GROUP = "239.74.163.2"
 class InProcessBus(VirtualBus):
     """python-can's ``virtual`` bus with a cheaper copy per receiver.
 
-    ``VirtualBus.send`` deep-copies the message for every receiver (≈7 µs a frame
-    here, a quarter of the lock-step loop); a copy of the same fields (``copy_message``)
-    costs ≈0.7 µs. Everything else, the channel registry included, is python-can's, so
+    ``VirtualBus.send`` deep-copies the message for every receiver, a large share of
+    the lock-step loop; a copy of the same fields (``copy_message``) costs a fraction of
+    that. Everything else, the channel registry included, is python-can's, so
     an ``InProcessBus`` and a plain ``virtual`` bus on one channel talk to each other.
 
     Its receive queue is a ``queue.SimpleQueue`` when unbounded (``rx_queue_size=0``,
     the default): the same ``put``/``get`` calls the virtual bus makes, in C, without
-    ``queue.Queue``'s Python-level condition variables (≈2 µs a frame sent and received,
-    and each empty poll raises ``queue.Empty`` either way). A poll (``recv(0.0)``) takes
+    ``queue.Queue``'s Python-level condition variables (and each empty poll raises
+    ``queue.Empty`` either way). A poll (``recv(0.0)``) takes
     the frame from the ``SimpleQueue`` or returns at once when it is empty
     (``_recv_internal``, the hook python-can documents for an interface): every drain of
     the lock-step loop ends in an empty one, and raising and catching ``queue.Empty``

@@ -12,7 +12,7 @@ never waited for. The writer process reads until the ``None`` sentinel or EOF
 (the runner died: the pipe closes with it, and what was written is kept).
 
 A forked writer can be *prestarted* (``prestart``): forked at the command's entry, before
-its imports, it imports what its target needs (rerun: ≈0.5 s of CPU) on the other core
+its imports, it imports what its target needs (rerun, a large import) on the other core
 while the command imports its own, and waits for its target and arguments, the first
 item on its pipe. A ``WriterProcess`` of that name adopts it; one nobody adopts is
 killed unused (``discard_prestarted``) before it has opened any file.
@@ -186,6 +186,7 @@ class WriterProcess:
         fork: bool = False,
         backlog_bytes: int = BACKLOG_BYTES,
         lossless: bool = False,
+        idle_ok: bool = True,
     ) -> None:
         """``lossless``: ``send`` waits for a writer that fell behind instead of dropping
         (lock-step: no deadline is at stake, and a recording must not depend on the load).
@@ -193,13 +194,20 @@ class WriterProcess:
 
         A lossless forked writer (lock-step) gets only idle CPU (SCHED_IDLE) until it is
         waited for, at ``close`` or by a full backlog: the loop never shares a core with
-        its own writers, which catch up on the other core or once the loop is done."""
+        its own writers, which catch up on the other core or once the loop is done.
+        ``idle_ok=False``: never idle (a writer that starts a viewer, which would inherit
+        SCHED_IDLE for its whole life, or streams to one)."""
         early = _PRESTARTED.pop(name, None) if fork else None
+        if early is not None and not early[0].is_alive():  # died before (OOM): a new one
+            early[1].close()
+            early[2].close()
+            early[0].join()
+            early = None
         if early is not None:
             self.proc, self._data_w, self._result = early
         else:
             self.proc, self._data_w, self._result = _start(_child, (target, args), name, fork)
-        self._idle = fork and lossless
+        self._idle = fork and lossless and idle_ok
         if self._idle:
             _set_policy(self.proc.pid, "SCHED_IDLE")
         elif early is not None:  # prestarted idle, adopted by a writer that is waited for
@@ -222,7 +230,8 @@ class WriterProcess:
         return self.sender.dropped
 
     def wake(self) -> None:
-        """From now on the writer competes for CPU as any process: it is waited for."""
+        """From now on the writer, every thread of it, competes for CPU as any process: it
+        is waited for (``_set_policy``)."""
         if self._idle:
             self._idle = False
             _set_policy(self.proc.pid, "SCHED_OTHER")
@@ -296,18 +305,37 @@ _PRESTARTED: dict[str, tuple[Any, Any, Any]] = {}
 def prestart(name: str, warm: tuple[str, ...]) -> None:
     """Fork a writer for a later ``WriterProcess(name=name, fork=True)``; it imports
     ``warm`` meanwhile. Only in a process ``forkable`` allows (see the module docstring)."""
-    if name not in _PRESTARTED:
+    if name in _PRESTARTED:
+        return
+    try:
         _PRESTARTED[name] = _start(_child, (_adopted, (warm,)), name, True)
-        # Until adopted, only idle CPU: the command's own imports are the critical path.
-        # Set here, not in the child, which could undo the adoption's change.
-        _set_policy(_PRESTARTED[name][0].pid, "SCHED_IDLE")
+    except OSError:  # no fork now (EAGAIN, ENOMEM): the writer starts when it is needed
+        return
+    # Until adopted, only idle CPU: the command's own imports are the critical path.
+    # Set here, not in the child, which could undo the adoption's change.
+    _set_policy(_PRESTARTED[name][0].pid, "SCHED_IDLE")
 
 
 def _set_policy(pid: int, policy: str) -> None:
-    """Linux's ``policy`` for ``pid`` at priority 0; unprivileged, from SCHED_IDLE back to
-    SCHED_OTHER is allowed at nice 0 (RLIMIT_NICE). Elsewhere nothing."""
-    with suppress(AttributeError, OSError):
-        os.sched_setscheduler(pid, getattr(os, policy), os.sched_param(0))
+    """Linux's ``policy`` at priority 0 for every thread of process ``pid`` (0: this one).
+
+    ``sched_setscheduler`` sets one thread, and a thread starts with its creator's
+    policy: rerun's worker threads, started while the writer was idle, would stay idle
+    after it is woken, and they encode and write the recording. A second pass takes the
+    threads started meanwhile. Unprivileged, SCHED_IDLE back to SCHED_OTHER is allowed
+    at nice 0 (RLIMIT_NICE). Elsewhere nothing."""
+    value = getattr(os, policy, None)
+    if value is None or not hasattr(os, "sched_setscheduler"):
+        return
+    pid = pid or os.getpid()
+    for _ in range(2):
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        except OSError:  # gone, or no /proc: the process itself, as the call allows
+            tids = [pid]
+        for tid in tids:
+            with suppress(OSError):  # a thread that ended meanwhile
+                os.sched_setscheduler(tid, value, os.sched_param(0))
 
 
 def discard_prestarted() -> None:
@@ -317,6 +345,7 @@ def discard_prestarted() -> None:
         data_w.close()
         result_r.close()
         proc.kill()
+        proc.join()  # no zombie left for a caller that runs several commands
 
 
 def _adopted(items: Iterator[Any], warm: tuple[str, ...]) -> Any:  # pragma: no cover - child

@@ -58,7 +58,7 @@ __all__ = ["DETECTION_NAMES", "DetectionName", "Monitor", "PlausibilityParams"]
 #: (≈1 µs a cycle for two of them); on ints it is one C operation.
 _SATURATED = int(SensorStatus.SENSOR1_SATURATED | SensorStatus.SENSOR2_SATURATED)
 
-#: ``Phase.FREE`` as a module constant: on Python 3.11 an ``Enum.MEMBER`` lookup costs ≈0.17 µs.
+#: ``Phase.FREE`` as a module constant: an ``Enum.MEMBER`` lookup is a descriptor call.
 _FREE = Phase.FREE
 
 Pair = tuple[float, float]

@@ -70,7 +70,9 @@ def wants_recording(args: list[str]) -> bool:
     """Whether ``args`` are a ``run`` whose recording a forked writer will write (lock-step),
     read before click does. Only a hint: a wrong yes costs a writer importing rerun on the
     other core, killed unused at the end; a wrong no, the writer's imports during the run.
-    Not for help, ``--isolate`` (the run is a child's), or real time (a spawned writer)."""
+    Not for help, ``--isolate`` (the run is a child's), or real time asked for on the
+    command line (a spawned writer). A scenario whose own ``mode`` is real time is such a
+    wrong yes: its file is read only later."""
     if not args or args[0] != "run":
         return False
     if any(a in ("-h", "--help", "--isolate") for a in args):

@@ -94,8 +94,8 @@ class Mode(IntEnum):
 
 _MODE_NAME: tuple[str, str] = ("position", "torque")
 
-# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
-# ≈0.17 µs (the enum class's descriptor), and every step made four.
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup goes
+# through the enum class's descriptor, and every step made four.
 _POSITION = Mode.POSITION
 _FREE, _CONTACT = Phase.FREE, Phase.CONTACT
 

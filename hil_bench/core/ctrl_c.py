@@ -26,7 +26,7 @@ def came() -> bool:
 
 
 def stop_if_came() -> None:
-    """Raise ``KeyboardInterrupt`` if a Ctrl-C came: called as each result comes in.
+    """Raise ``KeyboardInterrupt`` if a Ctrl-C came: called as each result is kept.
 
     The interrupt that was delivered is caught above the result loop, so no result
     comes in after it; reaching here after a Ctrl-C means it was lost on the way.

@@ -3,10 +3,10 @@
 A frozen dataclass's generated ``__init__`` sets each field through
 ``object.__setattr__`` (it must step past the class's own ``__setattr__``, which
 refuses). The lock-step cycle builds about a dozen such values (the controller's
-state and output, the reference, the measurement, the sensor sample): the
-controller's 19-field state alone took 2.0 µs to build here. ``quick_init``
-replaces that ``__init__`` with one that calls each slot's own descriptor, which
-is what ``object.__setattr__`` ends in (1.1 µs for the same state). The class,
+state and output, the reference, the measurement, the sensor sample; the
+controller's state has 19 fields). ``quick_init`` replaces that ``__init__`` with
+one that calls each slot's own descriptor, which is what ``object.__setattr__``
+ends in, without the lookup on the way. The class,
 its fields, their order and defaults, equality, hashing, ``repr`` and the
 refusal to assign after construction stay the dataclass's.
 """
@@ -54,6 +54,7 @@ def quick_init(cls: type[T]) -> type[T]:
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__module__ = cls.__module__
     init.__doc__ = cls.__init__.__doc__
+    init.__annotations__ = dict(cls.__init__.__annotations__)  # the same signature
     init.reference_init = cls.__init__
     cls.__init__ = init  # type: ignore[method-assign]
     return cls

@@ -1096,13 +1096,13 @@ def run_compare(
     fh = jsonl.open("a", encoding="utf-8") if jsonl is not None else None
 
     def take(rec: dict[str, Any]) -> None:
-        ctrl_c.stop_if_came()  # as in ``execute``: a lost Ctrl-C stops the next result
         done.append(rec)
         if fh is not None:
             fh.write(json.dumps(rec, allow_nan=False) + "\n")
             fh.flush()
         if progress is not None:
             progress(len(done), total, rec)
+        ctrl_c.stop_if_came()  # as in ``execute``: a lost Ctrl-C stops after this result
 
     rest = [s for s in [*specs, *rob_specs] if s not in headline and s.index not in previous]
     outputs: dict[str, str] = {}

@@ -480,10 +480,10 @@ def execute(
     records: list[dict[str, Any]] = []
 
     def take(rec: dict[str, Any]) -> None:
-        ctrl_c.stop_if_came()  # a Ctrl-C whose interrupt was lost on its way stops here
         records.append(rec)
         if on_result is not None:
             on_result(rec)
+        ctrl_c.stop_if_came()  # a Ctrl-C whose interrupt was lost on its way stops here
 
     if dask is not None:
         for rec in _execute_dask(specs, dask):

@@ -137,7 +137,7 @@ EVENTS_ENTITY = "events"
 
 def mode_names() -> dict[int, str]:
     """``Mode``'s names by value, from where the run is: a writer process is given them and
-    never imports the controller (≈0.3 s of CPU beside the command's own start-up)."""
+    never imports the controller (and the schemas and numpy code it pulls in)."""
     from hil_bench.control.hybrid import Mode
 
     return {m.value: m.name.lower() for m in Mode}
@@ -690,7 +690,12 @@ class ProcessTrace:
             "modes": mode_names(),
         }
         self._writer = WriterProcess(
-            _write_recording, (path, kwargs), name=RECORDING_WRITER, fork=fork, lossless=lossless
+            _write_recording,
+            (path, kwargs),
+            name=RECORDING_WRITER,
+            fork=fork,
+            lossless=lossless,
+            idle_ok=not (spawn or connect),  # a viewer it starts would inherit SCHED_IDLE
         )
 
     @property

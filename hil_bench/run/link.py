@@ -31,8 +31,8 @@ from hil_bench.core.clock import Clock
 from hil_bench.faults.injection import Injection
 from hil_bench.output.trace import EventKind, Recorder
 
-# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup costs
-# ≈0.17 µs (the enum class's descriptor), two a frame here.
+# Enum members as module constants: on Python 3.11 each ``Enum.MEMBER`` lookup goes
+# through the enum class's descriptor, many times a global's cost; two a frame here.
 _CHECK_OK, _NOT_FOR_US = frames.Check.OK, frames.Check.NOT_FOR_US
 
 

@@ -91,8 +91,8 @@ class Interrupt:
             raise Stop(self.decision())
 
 
-#: ``DspState.ENABLED`` as a module constant: on Python 3.11 an ``Enum.MEMBER`` lookup costs
-#: ≈0.17 µs (the enum class's descriptor), and the cycle's path made two dozen of them.
+#: ``DspState.ENABLED`` as a module constant: on Python 3.11 an ``Enum.MEMBER`` lookup goes
+#: through the enum class's descriptor, and the cycle's path made two dozen of them.
 _ENABLED = DspState.ENABLED
 
 

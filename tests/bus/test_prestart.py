@@ -24,7 +24,7 @@ PAPER = ROOT / "scenarios" / "glass_plate_contact.yaml"
 # The parent side of a case: prestart a writer that imports ``slowwarm`` (it blocks on
 # the FIFO ``gate`` once it has made the file ``inside``), then run CASE.
 PARENT = """
-import os, signal, sys
+import os, signal, sys, time
 sys.path.insert(0, sys.argv[1])
 from hil_bench.bus import spool
 spool.prestart("w", ("slowwarm",))
@@ -34,6 +34,14 @@ signal.signal(signal.SIGINT, lambda s, f: print("parent got SIGINT", flush=True)
 case = sys.argv[2]
 def policy(pid):
     return {os.SCHED_IDLE: "idle", os.SCHED_OTHER: "other"}.get(os.sched_getscheduler(pid))
+def tasks(pid):
+    return sorted({policy(int(t)) for t in os.listdir(f"/proc/{pid}/task")})
+def threads(items, flag):  # a writer that starts a thread, as rerun's do, while idle
+    import threading
+    for _ in items:
+        threading.Thread(target=threading.Event().wait, daemon=True).start()
+        open(flag, "w").close()
+    return "done"
 print("prestarted policy", policy(proc.pid), flush=True)
 if case == "policy":
     spool._PRESTARTED.pop("w")  # left to run its imports; the rest is about new writers
@@ -46,10 +54,29 @@ if case == "policy":
     print("real-time policy", policy(rt.proc.pid), flush=True)
     rt.close()
     proc.kill()
+elif case == "threads":
+    spool._PRESTARTED.pop("w")
+    flag = os.path.join(sys.argv[1], "thread-started")
+    w = spool.WriterProcess(threads, (flag,), name="t", fork=True, lossless=True)
+    w.send("start a thread")
+    while not os.path.exists(flag):  # made by the writer once its thread runs
+        time.sleep(0.001)
+    print("idle threads", tasks(w.proc.pid), flush=True)
+    w.wake()
+    print("woken threads", tasks(w.proc.pid), flush=True)
+    print("closed", w.close(), flush=True)
+    proc.kill()
 elif case == "discard":
     spool.discard_prestarted()
     proc.join()
     print("exitcode", proc.exitcode, flush=True)
+elif case == "dead":  # killed before adoption (the OOM killer): a new writer instead
+    proc.kill()
+    proc.join()
+    w = spool.WriterProcess(list, (), name="w", fork=True, lossless=True)
+    for k in range(3):
+        w.send(("item", k))
+    print("result", w.close(), flush=True)
 else:
     sys.stdin.readline()  # the test's go-ahead
     w = spool.WriterProcess(list, (), name="w", fork=True, lossless=True)
@@ -129,6 +156,34 @@ def test_lockstep_writers_get_idle_cpu_until_waited_for_real_time_ones_never(
     assert _line(proc, "woken policy ") == "other"  # waited for: as any process
     assert _line(proc, "closed ") == "(True, [])"
     assert _line(proc, "real-time policy ") == "other"
+    assert proc.wait() == 0
+
+
+def test_a_woken_writer_wakes_the_threads_it_started_while_idle(tmp_path: Path) -> None:
+    """A thread starts with its creator's policy, and rerun's writer threads encode and
+    write the recording: woken, the writer's every thread competes as any process."""
+    proc = _start(tmp_path, "threads")
+    assert _line(proc, "idle threads ") == "['idle']"
+    assert _line(proc, "woken threads ") == "['other']"
+    assert _line(proc, "closed ") == "(True, 'done')"
+    assert proc.wait() == 0
+
+
+def test_a_failed_prestart_fork_leaves_the_writer_to_start_later(monkeypatch) -> None:
+    """The prestart is an optimisation: no fork now (EAGAIN) is no error of the command's."""
+    from hil_bench.bus import spool
+
+    def no_fork(*args: object) -> None:
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(spool, "_start", no_fork)
+    spool.prestart("never", ())
+    assert "never" not in spool._PRESTARTED
+
+
+def test_a_prestarted_writer_that_died_is_not_adopted(tmp_path: Path) -> None:
+    proc = _start(tmp_path, "dead")
+    assert _line(proc, "result ") == "(True, [('item', 0), ('item', 1), ('item', 2)])"
     assert proc.wait() == 0
 
 

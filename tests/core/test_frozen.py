@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import pickle
 from dataclasses import InitVar, dataclass, field
 
@@ -92,3 +93,8 @@ def test_missing_and_extra_arguments_raise_as_they_did() -> None:
         Measurement((1.0, 2.0), (3.0, 4.0), 1, 2)  # type: ignore[call-arg]
     with pytest.raises(TypeError):
         Measurement((1.0, 2.0), joint_deg=(3.0, 4.0))  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("cls", QUICK, ids=lambda c: c.__name__)
+def test_quick_init_keeps_the_signature_and_its_annotations(cls: type) -> None:
+    assert inspect.signature(cls.__init__) == inspect.signature(cls.__init__.reference_init)

@@ -51,7 +51,7 @@ def test_a_lost_ctrl_c_stops_the_runs_at_the_next_result(sigint_kept):
         assert ctrl_c.came()
         with pytest.raises(KeyboardInterrupt):
             execute(specs(3), workers=1, on_result=lambda rec: taken.append(rec["index"]))
-    assert taken == []  # no result was taken after the Ctrl-C
+    assert taken == [0]  # the run that finished is kept, and no other is started
     assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # later Ctrl-Cs stay ignored
 
 
@@ -66,7 +66,7 @@ def test_a_sweep_after_a_lost_ctrl_c_is_interrupted(sigint_kept, tmp_path):
             workers=1,
         )
     assert result.interrupted  # the command exits 130, not 0
-    assert result.records == []
+    assert len(result.records) == 1  # the run that finished is kept
 
 
 def test_the_latch_is_the_commands_own(sigint_kept):
