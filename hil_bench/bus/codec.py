@@ -492,6 +492,8 @@ class Contract:
                 self.codecs[spec.frame_type] = FrameCodec(spec, self.messages[spec.message])
             except Unsupported as e:
                 self.fallbacks[spec.message] = str(e)
+        if self.fallbacks:  # parsed now, at set-up: never on a first encode inside the loop
+            _ = (self.oracle, self.by_name, self.by_id)
 
     @functools.cached_property
     def db(self) -> cantools.database.can.Database:

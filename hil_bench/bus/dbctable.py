@@ -4,11 +4,12 @@ A run needs each message's id, length, senders and E2E data ID, and each signal'
 (``SignalLayout``); importing cantools and parsing the DBC were ≈6 % of the main job's
 instructions up to its first cycle, more than the rest of the codec's set-up.
 ``load_table`` derives that table from cantools' parse (``derive``, the reference) and
-keeps it in a JSON file beside the DBC, in ``__pycache__`` as Python keeps bytecode:
-keyed by the DBC's sha256, this module's format and cantools' version, written
-atomically where the directory is writable. A cache that is missing, stale, unreadable
-or malformed is never used: the DBC is parsed again. Anything else (the oracle,
-``hil-bench dbc``) reads cantools' database itself.
+keeps it in a JSON file beside the DBC, in ``__pycache__`` as Python keeps bytecode
+(under ``sys.pycache_prefix`` when set, and not written under ``dont_write_bytecode``):
+keyed by the DBC's sha256, this module's format, cantools' version and the deriving
+code's hash, written atomically where the directory is writable. A cache that is
+missing, stale, unreadable or malformed is never used: the DBC is parsed again.
+Anything else (the oracle, ``hil-bench dbc``) reads cantools' database itself.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ import hashlib
 import importlib.metadata
 import json
 import os
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hil_bench.bus import e2e
 from hil_bench.bus.e2e import COUNTER_SIGNAL, CRC_SIGNAL, data_id
 
 if TYPE_CHECKING:
@@ -198,30 +201,82 @@ def parse(path: Path) -> cantools.database.can.Database:
 
 
 def _key(text: bytes) -> dict[str, Any]:
-    """What a cache must have been made from: this DBC, this format, this cantools."""
+    """What a cache must have been made from: this DBC, this format, this cantools, and
+    this code (the derivation here and the E2E data IDs), so that a checkout switched to
+    other code never reads a table it did not derive."""
+    code = hashlib.sha256()
+    for module in (__file__, e2e.__file__):
+        code.update(Path(module).read_bytes())
     return {
         "format": FORMAT,
         "sha256": hashlib.sha256(text).hexdigest(),
         "cantools": importlib.metadata.version("cantools"),
+        "code": code.hexdigest(),
     }
 
 
 def cache_path(path: Path, sha256: str) -> Path:
-    return path.parent / "__pycache__" / f"{path.stem}.{sha256[:16]}.json"
+    """Beside the DBC in ``__pycache__``, or under ``sys.pycache_prefix`` when it is set,
+    as Python places bytecode."""
+    name = f"{path.stem}.{sha256[:16]}.json"
+    if sys.pycache_prefix is not None:
+        folder = path.parent.resolve()
+        return Path(sys.pycache_prefix) / folder.relative_to(folder.anchor) / name
+    return path.parent / "__pycache__" / name
 
 
 def _to_json(table: DbcTable) -> dict[str, Any]:
     return {"messages": [dataclasses.asdict(m) for m in table.messages], "bitrate": table.bitrate}
 
 
+#: What each cached field must be (JSON gives int, float, str, bool, None, lists).
+_NUMBER = (int, float)
+_LAYOUT_TYPES: dict[str, tuple[type, ...]] = {
+    "name": (str,),
+    "start": (int,),
+    "length": (int,),
+    "signed": (bool,),
+    "linear": (bool,),
+    "scale": _NUMBER,
+    "offset": _NUMBER,
+    "minimum": (*_NUMBER, type(None)),
+    "maximum": (*_NUMBER, type(None)),
+}
+_MESSAGE_TYPES: dict[str, tuple[type, ...]] = {
+    "name": (str,),
+    "frame_id": (int,),
+    "length": (int,),
+    "senders": (list,),
+    "data_id": (int,),
+    "layouts": (dict, type(None)),
+    "unsupported": (str, type(None)),
+}
+
+
+def _typed(doc: Any, types: dict[str, tuple[type, ...]]) -> dict[str, Any]:
+    """``doc`` if it has exactly these fields of these types (a bool is no int here)."""
+    if not isinstance(doc, dict) or set(doc) != set(types):
+        raise TypeError(f"bad fields {doc!r}")
+    for k, allowed in types.items():
+        v = doc[k]
+        if (isinstance(v, bool) and bool not in allowed) or not isinstance(v, allowed):
+            raise TypeError(f"bad {k} {v!r}")
+    return doc
+
+
 def _from_json(doc: dict[str, Any]) -> DbcTable:
     """The table in ``doc``; raises (``KeyError``, ``TypeError``...) on anything malformed."""
     messages = []
-    for m in doc["messages"]:
+    for raw in doc["messages"]:
+        m = _typed(raw, _MESSAGE_TYPES)
         lays = m["layouts"]
-        layouts = None if lays is None else {k: SignalLayout(**v) for k, v in lays.items()}
-        if not all(isinstance(m[k], t) for k, t in (("name", str), ("frame_id", int))):
-            raise TypeError(f"bad message {m!r}")
+        layouts = (
+            None
+            if lays is None
+            else {k: SignalLayout(**_typed(v, _LAYOUT_TYPES)) for k, v in lays.items()}
+        )
+        if not all(isinstance(s, str) for s in m["senders"]):
+            raise TypeError(f"bad senders {m!r}")
         messages.append(
             MessageInfo(
                 m["name"],
@@ -252,16 +307,20 @@ def load_table(path: Path) -> tuple[DbcTable, cantools.database.can.Database | N
         pass
     db = parse(path)
     table = derive(db)
-    _write(cache, {"key": key, "table": _to_json(table)})
+    if not sys.dont_write_bytecode:  # PYTHONDONTWRITEBYTECODE: no caches written, as for .pyc
+        _write(cache, {"key": key, "table": _to_json(table)})
     return table, db
 
 
 def _write(cache: Path, doc: dict[str, Any]) -> None:
     """Write ``doc`` atomically (a reader sees the old file or the whole new one), if we may."""
     try:
-        cache.parent.mkdir(exist_ok=True)
+        cache.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache.parent, prefix=cache.name, suffix=".tmp")
         try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fd, 0o666 & ~umask)  # mkstemp's 0600 would hide it from other users
             with os.fdopen(fd, "w", encoding="utf-8") as f:
                 json.dump(doc, f)
             os.replace(tmp, cache)

@@ -285,14 +285,19 @@ def _start(
     # Blocked, not ignored, here: a signal meanwhile is the runner's, once started. A
     # spawned writer needs the resource tracker, whose first start unblocks SIGINT and
     # SIGTERM: ``children_shielded`` starts it inside the block and renews it.
-    with children_shielded(GROUP_SIGNALS, tracker=not fork):
-        proc = ctx.Process(
-            target=child,
-            name=name,
-            args=(*what, data_r, result_w, (data_w, result_r), os.getpid()),
-            daemon=True,
-        )
-        proc.start()
+    try:
+        with children_shielded(GROUP_SIGNALS, tracker=not fork):
+            proc = ctx.Process(
+                target=child,
+                name=name,
+                args=(*what, data_r, result_w, (data_w, result_r), os.getpid()),
+                daemon=True,
+            )
+            proc.start()
+    except BaseException:  # no child (EAGAIN): no pipe ends left open either
+        for end in (data_r, data_w, result_r, result_w):
+            end.close()
+        raise
     data_r.close()
     result_w.close()
     return proc, data_w, result_r

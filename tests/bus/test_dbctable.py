@@ -7,7 +7,9 @@ unwritable) falls back to the parse, with frames packed and decoded as before.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +22,14 @@ FRAMES = [
     ("HOST", "FINGER_DSP", codec.ActuatorCommand((12.35, -700.0), (1, 0))),
     ("FINGER_DSP", "HOST", codec.Encoders((3.25, -1.5), 7)),
 ]
+
+
+@pytest.fixture(autouse=True)
+def caches_written(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Caches are written beside the DBC, as by a user's Python (this machine's environment
+    may set PYTHONDONTWRITEBYTECODE or PYTHONPYCACHEPREFIX; tests of those set them)."""
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    monkeypatch.setattr(sys, "pycache_prefix", None)
 
 
 def _dbc(tmp_path: Path, text: str | None = None) -> Path:
@@ -141,7 +151,7 @@ codec.Sender("HOST").encode(codec.ActuatorCommand((1.0, 2.0)))
 codec.Receiver("HOST")
 print(dbc_bitrate(), len(contract_filters()), "cantools" in sys.modules)
 """
-    codec.contract()  # the shipped DBC's cache is written, as by any earlier run
+    dbctable.load_table(codec.DBC_PATH)  # the shipped DBC's cache is in, as after any run
     done = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     bitrate, filters, imported = done.stdout.split()
@@ -150,3 +160,102 @@ print(dbc_bitrate(), len(contract_filters()), "cantools" in sys.modules)
     assert int(bitrate) == (int(attr.value) if attr is not None else 1_000_000)
     assert int(filters) == len(c.db.messages)
     assert imported == "False"
+
+
+def test_no_cache_is_written_where_python_writes_no_bytecode(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """PYTHONDONTWRITEBYTECODE: nothing is written; a cache already there is still read."""
+    path = _dbc(tmp_path)
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    assert _parsed(codec.Contract(path))
+    assert not (tmp_path / "__pycache__").exists()
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    codec.Contract(path)
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
+    assert not _parsed(codec.Contract(path))
+
+
+def test_the_cache_goes_under_pycache_prefix(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "src").mkdir()
+    path = _dbc(tmp_path / "src")
+    prefix = tmp_path / "prefix"
+    monkeypatch.setattr(sys, "pycache_prefix", str(prefix))
+    codec.Contract(path)
+    folder = path.parent.resolve()
+    (cache,) = (prefix / folder.relative_to(folder.anchor)).glob("finger.*.json")
+    assert cache.is_file() and not (path.parent / "__pycache__").exists()
+    assert not _parsed(codec.Contract(path))
+
+
+def test_the_cache_is_readable_by_everyone_the_umask_lets(tmp_path: Path) -> None:
+    """mkstemp makes 0600: a cache written by one user (sudo, for real time) would be
+    unreadable to the next, who would parse the DBC on every run without a word."""
+    path = _dbc(tmp_path)
+    old = os.umask(0o022)
+    try:
+        codec.Contract(path)
+    finally:
+        os.umask(old)
+    assert _cache_of(path).stat().st_mode & 0o777 == 0o644
+
+
+def test_another_cantools_or_other_code_parses_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = _dbc(tmp_path)
+    codec.Contract(path)
+    assert not _parsed(codec.Contract(path))
+    version = importlib.metadata.version
+    monkeypatch.setattr(
+        importlib.metadata, "version", lambda name: "0.0.1" if name == "cantools" else version(name)
+    )
+    assert _parsed(codec.Contract(path))  # and the new cantools' cache is written
+    other = tmp_path / "dbctable_changed.py"
+    other.write_text(Path(dbctable.__file__).read_text() + "\n# changed\n")
+    monkeypatch.setattr(dbctable, "__file__", str(other))
+    assert _parsed(codec.Contract(path))  # a derivation that may differ: not its table
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("start", "16"), ("signed", 1), ("scale", None), ("extra", 0)],
+    ids=["str-for-int", "int-for-bool", "none-for-number", "unknown-field"],
+)
+def test_a_cached_layout_of_the_wrong_type_is_never_used(
+    tmp_path: Path, field: str, value: object
+) -> None:
+    path = _dbc(tmp_path)
+    codec.Contract(path)
+    cache = _cache_of(path)
+    doc = json.loads(cache.read_text())
+    layouts = next(m["layouts"] for m in doc["table"]["messages"] if m["layouts"])
+    next(iter(layouts.values()))[field] = value
+    cache.write_text(json.dumps(doc))
+    c = codec.Contract(path)
+    assert _parsed(c)
+    _frames_as_the_oracle(c)
+
+
+def test_a_message_left_on_cantools_is_parsed_at_set_up_from_a_cached_table(
+    tmp_path: Path,
+) -> None:
+    """Not on its first encode, which may be inside a 1 ms real-time period."""
+    path = _dbc(
+        tmp_path,
+        codec.DBC_PATH.read_text().replace(
+            'SG_ Torque1 : 16|16@1- (0.05,0) [-1600|1600] "N.mm" FINGER_DSP',
+            'SG_ Torque1 : 23|16@0- (0.05,0) [-1600|1600] "N.mm" FINGER_DSP',
+        ),
+    )
+    codec.Contract(path)
+    c = codec.Contract(path)  # its table from the cache
+    assert set(c.fallbacks) == {"ACTUATOR_CMD"}
+    assert _parsed(c)
+    frame = codec.ActuatorCommand((5.0, -3.3), (1, 0))
+    msg = codec.Sender("HOST", c).encode(frame)
+    assert msg.equals(codec.Sender("HOST", c, oracle=True).encode(frame))
+    rx = codec.Receiver("FINGER_DSP", c).receive(msg)
+    assert rx.check is codec.Check.OK and rx.frame.torque_nmm[0] == pytest.approx(5.0, abs=0.025)
