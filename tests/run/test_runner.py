@@ -13,6 +13,7 @@ import pytest
 import rerun as rr
 from click.testing import CliRunner
 
+from hil_bench.bus.frames import DspState
 from hil_bench.bus.open import BusSpec
 from hil_bench.cli import main
 from hil_bench.output.trace import SERIES
@@ -218,7 +219,11 @@ def test_long_realtime_run_is_prepared_before_enabling():
     """Regression: a long run's references were computed after ENABLE, which took longer
     than the watchdog; the DSP faulted before the first command. The watchdog here is
     60 ms, far above this VM's measured worst wake-up (41 ms), and 1000 s of references
-    take well over that to compute."""
+    take well over that to compute.
+
+    That bug's mark is that no measurement ever came from an ENABLED DSP. Later in the run,
+    a loaded machine's late wake-ups can let the plant, driven by a stale command, fault
+    (over-torque on the plate): a safe end the bench reports, not this bug."""
     stop = threading.Event()
 
     def progress(k: int, n: int) -> None:
@@ -236,9 +241,19 @@ def test_long_realtime_run_is_prepared_before_enabling():
             "host.max_missing_cycles=200",
         ],
     )
-    rep = run_scenario(sc, quick(stop=stop, progress=progress)).report
-    assert rep.abort_reason == "stopped by request", rep.abort_reason
-    assert rep.faults == []
+    res = run_scenario(sc, quick(stop=stop, progress=progress))
+    rep, rows = res.report, res.trace.rows
+    fresh = np.flatnonzero(res.trace.column("fresh")[:rows] == 1.0)
+    assert fresh.size, rep.abort_reason
+    states = res.trace.column("dsp_state")[: fresh[0] + 1]  # written where it changes
+    known = states[~np.isnan(states)]
+    assert known.size and known[-1] == DspState.ENABLED.value, (known, rep.abort_reason)
+    if rep.abort_reason == "stopped by request":
+        assert rep.faults == []
+    else:
+        assert rep.timing.lateness is not None and rep.timing.lateness.missed_deadlines > 0
+        assert res.stop.kind in (StopKind.ABORT, StopKind.HOST_SAFE_STOP), res.stop
+        assert rep.stop.motors_disabled is True, rep.abort_reason
 
 
 @pytest.mark.slow
