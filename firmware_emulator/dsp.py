@@ -276,7 +276,7 @@ class Dsp:
             self._command = frame.torque_nmm
         self.counters.commands_applied += 1
         if self.mode == "lockstep":
-            self._step_plant(self.config.period_us * 1000)
+            self._step_plant(self._period_ns)
             self._plant_ns = now_ns
         self._check_limits(now_ns, out)
         self._answer(frame.counter, out)
@@ -326,7 +326,7 @@ class Dsp:
     # -- time -----------------------------------------------------------
     def _step_plant(self, dt_ns: int) -> None:
         self.plant_state = plant.step(
-            self.plant_state, self._command, self.state is _ENABLED, dt_ns * 1e-9, self.plant_params
+            self.plant_state, self._command, self.enabled, dt_ns * 1e-9, self.plant_params
         )
 
     def _advance_realtime(self, now_ns: int) -> None:

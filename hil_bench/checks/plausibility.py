@@ -128,7 +128,7 @@ class Monitor:
         stuck = p.stuck_cycles
         if stuck and (self._same_torque[0] >= stuck or self._same_torque[1] >= stuck):
             for j in (0, 1):
-                if self._same_torque[j] >= p.stuck_cycles:
+                if self._same_torque[j] >= stuck:
                     out.append(
                         (
                             "torque_stuck",
@@ -167,7 +167,7 @@ class Monitor:
             if len(hist) > frozen:
                 for j in (0, 1):
                     moved = abs(hist[-1][j] - hist[0][j])
-                    if self._same_enc[j] >= p.frozen_cycles and moved > p.frozen_min_motion_deg:
+                    if same_enc[j] >= frozen and moved > p.frozen_min_motion_deg:
                         out.append(
                             (
                                 "encoder_frozen",
