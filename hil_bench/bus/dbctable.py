@@ -1,8 +1,8 @@
 """What the codec needs from the DBC, derived once from cantools' parse and cached.
 
 A run needs each message's id, length, senders and E2E data ID, and each signal's layout
-(``SignalLayout``); importing cantools and parsing the DBC were ≈6 % of the main job's
-instructions up to its first cycle, more than the rest of the codec's set-up.
+(``SignalLayout``); importing cantools and parsing the DBC cost the main job more of its
+start-up than the rest of the codec's set-up.
 ``load_table`` derives that table from cantools' parse (``derive``, the reference) and
 keeps it in a JSON file beside the DBC, in ``__pycache__`` as Python keeps bytecode
 (under ``sys.pycache_prefix`` when set, and not written under ``dont_write_bytecode``):

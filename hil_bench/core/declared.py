@@ -33,9 +33,9 @@ class Declared(BaseModel):
 
     A model's validator is built when it first validates (``defer_build``), not when its
     module is imported: a run validates one ``Scenario``, whose validator holds every
-    section's, so the ≈64 models' own validators are never built (1.6 % of the main
-    job's instructions up to its first cycle). A section therefore defaults to the empty
-    mapping (``section``): an instance default would build its model at import.
+    section's, so the other models' own validators are never built. A section therefore
+    defaults to the empty mapping (``section``): an instance default would build its
+    model at import.
     """
 
     model_config = ConfigDict(
