@@ -144,6 +144,12 @@ class Check(enum.Enum):
     NOT_FOR_US = "not_for_us"  # a frame this node itself sends (udp_multicast echoes them)
     BAD_FRAME = "bad_frame"  # remote, error or FD frame where a classic data frame is due
 
+    # Counted per frame in a dict (``Receiver.counts``, also by the compiled receiver):
+    # Enum's own ``__hash__`` is Python code hashing the member's name, called on every
+    # count. Members are singletons compared by identity, so the identity hash is as
+    # good, and it is C.
+    __hash__ = object.__hash__
+
 
 @quick_init  # built every cycle (hil_bench.core.frozen)
 @dataclass(frozen=True, slots=True)

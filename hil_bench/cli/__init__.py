@@ -8,14 +8,9 @@ input or set-up (a malformed scenario, an unknown bus, a missing peer);
 from __future__ import annotations
 
 import gc
-import importlib
-import logging
 import os
 import sys
-
-import click
-
-from hil_bench import __version__
+from typing import Any
 
 # name -> (module, attribute): a command's module is imported only when it runs, so
 # ``hil-bench run`` never pays for sweep/compare/soak (Dask, plots, experiments).
@@ -80,75 +75,6 @@ def wants_recording(args: list[str]) -> bool:
     return _option(args, "--mode") != "realtime" and _option(args, "--rt") in (None, "off")
 
 
-class LazyGroup(click.Group):
-    """click's group with the commands imported on first use (click's documented pattern)."""
-
-    invoked: str | None = None  # the command that ran, for ``entry``
-    #: Set by ``entry``: the cyclic collector is off until the command's module is imported.
-    collector_paused = False
-
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted({*COMMANDS, *super().list_commands(ctx)})
-
-    def resolve_command(
-        self, ctx: click.Context, args: list[str]
-    ) -> tuple[str | None, click.Command | None, list[str]]:
-        if args and args[0] in POOL_COMMANDS and wants_pool(args[1:]):
-            # the server imports the bench on the other core while this process
-            # imports the command: a pool's start leaves the critical path
-            from hil_bench.experiments.pool import start_server
-
-            start_server()
-        name, cmd, rest = super().resolve_command(ctx, args)
-        LazyGroup.invoked = name
-        return name, cmd, rest
-
-    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
-        if cmd_name in COMMANDS:
-            module, attr = COMMANDS[cmd_name]
-            cmd = getattr(importlib.import_module(module), attr)
-            if LazyGroup.collector_paused:
-                resume_collector()
-            assert isinstance(cmd, click.Command)
-            return cmd
-        return super().get_command(ctx, cmd_name)
-
-
-@click.group(
-    cls=LazyGroup,
-    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
-)
-@click.version_option(__version__, prog_name="hil-bench")
-def main() -> None:
-    """Hardware-in-the-loop bench over CAN for the HIT/DLR finger base joint.
-
-    \b
-    Examples:
-      hil-bench run scenarios/glass_plate_contact.yaml
-      hil-bench run scenarios/*.yaml --duration 0.5 --out /tmp/smoke
-      hil-bench validate scenarios/
-      hil-bench soak scenarios/glass_plate_contact.yaml --minutes 10
-      hil-bench list
-      hil-bench dbc
-      hil-bench params controller.gains
-      hil-bench interfaces
-    """
-
-
-def resume_collector() -> None:
-    """Freeze what the start-up made, then turn the cyclic collector back on.
-
-    Start-up makes ≈10^5 objects that live as long as the process (pydantic's schemas,
-    numpy, python-can, the DBC) and ≈800 objects of cyclic garbage. Collections
-    during the import, and the full ones the run triggers later, would only walk them
-    again: off, then frozen, saves ≈1 % of the instructions of ``hil-bench run``'s own
-    process and 2 % of its recording writer's (forked, it inherits the frozen objects).
-    """
-    LazyGroup.collector_paused = False
-    gc.freeze()
-    gc.enable()
-
-
 # Commands that close and flush every artifact (report, traffic log, recording, JUnit,
 # a sweep's results and figures) before they return, so the interpreter's teardown
 # (≈0.12 s for ``run``, 0.7-1.1 s for a sweep with matplotlib loaded) can be skipped.
@@ -157,14 +83,18 @@ FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "in
 
 def run_main(args: list[str] | None = None) -> object:
     """``main`` as the console script runs it; returns the exit code (``benchmarks/``)."""
-    gc.disable()  # until the command is imported (``resume_collector``)
-    LazyGroup.collector_paused = True
+    gc.disable()  # until the command is imported (``group.resume_collector``)
     if wants_recording(sys.argv[1:] if args is None else args):
         from hil_bench.bus.isolation import forkable
         from hil_bench.bus.spool import RECORDING_WRITER, prestart
 
-        if forkable():  # before the imports: its own import of rerun overlaps them
+        # before the imports, click's too: the writer's import of rerun is a command's
+        # longest path, and it overlaps them
+        if forkable():
             prestart(RECORDING_WRITER, RECORDING_IMPORTS)
+    from hil_bench.cli.group import LazyGroup, main
+
+    LazyGroup.collector_paused = True
     try:
         main.main(args=args, prog_name="hil-bench")
     except SystemExit as exc:
@@ -184,9 +114,21 @@ def run_main(args: list[str] | None = None) -> object:
     return 0
 
 
+def __getattr__(name: str) -> Any:
+    """The click group's names (``main``, ``LazyGroup``, ``resume_collector``), imported
+    with click on first use: the entry itself does not import click."""
+    if name in ("main", "LazyGroup", "resume_collector"):
+        from hil_bench.cli import group
+
+        return getattr(group, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def entry() -> None:
     """The console script: ``main``, then, after one of ``FAST_EXIT``, flush and ``os._exit``."""
     code = run_main()
+    from hil_bench.cli.group import LazyGroup
+
     if LazyGroup.invoked not in FAST_EXIT or "multiprocessing.resource_tracker" in sys.modules:
         # a spawned writer process (real time), a fork server or Dask started the resource
         # tracker: a normal exit lets multiprocessing's finalizers end it. A forked writer
@@ -195,7 +137,9 @@ def entry() -> None:
     if code is not None and not isinstance(code, int):
         print(code, file=sys.stderr)
         code = 1
-    logging.shutdown()
+    logging = sys.modules.get("logging")  # python-can's, if the command imported it
+    if logging is not None:
+        logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code or 0)

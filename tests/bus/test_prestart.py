@@ -245,6 +245,8 @@ from hil_bench import cli
 seen = {}
 prestart = spool.prestart
 def spy(name, warm):
+    seen["imported_before"] = sorted(m for m in ("click", "can", "numpy", "pydantic")
+                                     if m in sys.modules)
     prestart(name, warm)
     seen["prestarted"] = spool._PRESTARTED[name][0].pid
 spool.prestart = spy
@@ -268,6 +270,9 @@ def test_a_lockstep_run_records_through_the_writer_the_cli_prestarted(tmp_path: 
     seen = json.loads(done.stdout.strip().splitlines()[-1])
     assert seen["code"] == 0, done.stderr
     assert seen["rerun-writer"] == seen["prestarted"]
+    # forked before the command's imports, click's too: the writer's own import of rerun
+    # is the command's longest path
+    assert seen["imported_before"] == []
     (run_dir,) = tmp_path.iterdir()
     assert rrd_problem(run_dir / "trace.rrd") is None
     report = json.loads((run_dir / "report.json").read_text())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import can
 import cantools
@@ -656,3 +657,27 @@ def test_a_poll_of_the_in_process_bus_logs_the_frame_as_python_can_does(caplog):
     assert [r.getMessage() for r in caplog.records if "Received" in r.getMessage()] == [
         f"Received: {got}"
     ]
+
+
+def test_counting_a_frame_check_runs_no_python_code():
+    """A receiver counts every frame by its ``Check`` (1 kHz): Enum's own hash is a Python
+    method, which the profiler sees as a call; the identity hash is C, and keys stay equal
+    only to themselves."""
+    checks = list(codec.Check)
+    counts = dict.fromkeys(checks, 0)
+    calls: list[str] = []
+
+    def profile(frame, event, arg):  # type: ignore[no-untyped-def]
+        if event == "call":
+            calls.append(frame.f_code.co_name)
+
+    sys.setprofile(profile)
+    try:
+        for check in checks:
+            counts[check] += 1
+    finally:
+        sys.setprofile(None)
+    assert calls == []
+    assert all(n == 1 for n in counts.values())
+    assert len({*codec.Check, *codec.Check}) == len(codec.Check)
+    assert codec.Check("ok") is codec.Check.OK and codec.Check.OK != "ok"
