@@ -4,15 +4,23 @@
     python benchmarks/bench_command.py --runs 3 --checkout ../other-checkout
 
 Each run is ``hil-bench run scenarios/glass_plate_contact.yaml -q`` in a fresh
-interpreter (``python -c``, so start-up counts), timed from inside by
-``getrusage``: *own* is the command's process, *writer* its children (a lock-step
-run's writers: the recording and the traffic log). *run ×* is the run's
+interpreter (``python -c``). *command s* is its wall time from outside, from the
+spawn to the exit (the interpreter's start and each checkout's own way out
+included: ``os._exit`` after the command where its console script does that, the
+interpreter's teardown where it did not); *wall s inside* is from its first line to the
+command's return. CPU is timed from inside by ``getrusage``: *own* is the command's
+process, *writer* its children (a lock-step run's writers: the recording and the
+traffic log). *run ×* is the run's
 ``timing.realtime_factor`` (simulated s per wall s of the whole run, set-up and
 bring-up included); *loop ×* the loop's own, from ``timing.loop_us``'s mean (each
 cycle's compute time, read the same way in any checkout; the recording and the
 traffic log on). With ``--checkout``, the runs of every checkout
 alternate, so a shared machine's load hits them alike; each checkout runs from
-its own source tree (``PYTHONPATH``) with this interpreter's packages.
+its own source tree (``PYTHONPATH``) with this interpreter's packages, and a last
+table gives each other checkout's command time over this one's, and this one's loop ×
+over the other's, round by round: ratios of two commands run back to back, which
+this VM's speed (it moves by a factor of two or three between minutes) leaves
+almost alone.
 
 *Bytecode* says how the measured interpreters got their code. ``--bytecode cached``
 (the default) runs them as a user's machine does (Python writes ``.pyc`` files and reads
@@ -31,9 +39,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +52,8 @@ CHILD = """
 import resource, sys, time
 t0 = time.perf_counter()
 from hil_bench import cli
-if hasattr(cli, "run_main"):  # as the console script runs it (its start-up included)
+fast_exit = hasattr(cli, "run_main")
+if fast_exit:  # as the console script runs it (its start-up included)
     cli.run_main(sys.argv[1:])
 else:  # an older checkout
     try:
@@ -69,7 +80,9 @@ for m in list(sys.modules.values()):
     except OSError:
         pass
 print(time.perf_counter() - t0, own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime)
-print(f"{cached}/{ours}", int(sys.flags.dont_write_bytecode))
+print(f"{cached}/{ours}", int(sys.flags.dont_write_bytecode), flush=True)
+if fast_exit:  # the console script's own exit (``cli.entry``: flush, then ``os._exit``)
+    os._exit(0)
 """
 
 
@@ -82,12 +95,17 @@ def bytecode_env(mode: str, cache: Path) -> dict[str, str]:
     return env
 
 
-def one_run(checkout: Path, env_: dict[str, str]) -> tuple[float, float, float, float, float, str]:
-    """One measured command: wall s, own and writer CPU s, run and loop ×, and the pyc count."""
+Run = tuple[float, float, float, float, float, float, str]
+
+
+def one_run(checkout: Path, env_: dict[str, str]) -> Run:
+    """One measured command: wall s from outside and from inside, own and writer CPU s,
+    run and loop ×, and the pyc count."""
     with tempfile.TemporaryDirectory() as out:
         env = {**env_, "PYTHONPATH": str(checkout)}
         scenario = checkout / "scenarios" / "glass_plate_contact.yaml"
         args = ["run", str(scenario), "-q", "--out", out]
+        t0 = time.perf_counter()
         done = subprocess.run(
             [sys.executable, "-c", CHILD, *args],
             env=env,
@@ -96,6 +114,7 @@ def one_run(checkout: Path, env_: dict[str, str]) -> tuple[float, float, float, 
             text=True,
             check=True,
         )
+        outside_s = time.perf_counter() - t0
         *_, times, flags = done.stdout.splitlines()
         wall_s, own_s, writer_s = map(float, times.split())
         pyc, dont_write = flags.split()
@@ -103,7 +122,7 @@ def one_run(checkout: Path, env_: dict[str, str]) -> tuple[float, float, float, 
         (report,) = Path(out).glob("*/report.json")
         timing = json.loads(report.read_text())["timing"]
         loop = timing["period_us"] / timing["loop_us"]["mean"]
-        return wall_s, own_s, writer_s, timing["realtime_factor"], loop, pyc
+        return outside_s, wall_s, own_s, writer_s, timing["realtime_factor"], loop, pyc
 
 
 def main() -> int:
@@ -127,19 +146,44 @@ def main() -> int:
                 one_run(c, env)  # writes the cache, as a user's first run does
         print(
             f"bytecode: {a.bytecode}\n"
-            "| checkout | wall s | own CPU s | writer CPU s | run × real time | loop × | pyc "
-            "| load avg |\n|---|---|---|---|---|---|---|---|"
+            "| checkout | command s | wall s inside | own CPU s | writer CPU s "
+            "| run × real time | loop × | pyc | load avg |\n|---|---|---|---|---|---|---|---|---|"
         )
+        rounds: list[list[Run]] = []
         for _ in range(a.runs):
+            rounds.append([])
             for c, env in zip(checkouts, envs, strict=True):
-                wall_s, own_s, writer_s, factor, loop, pyc = one_run(c, env)
+                run = one_run(c, env)
+                rounds[-1].append(run)
+                outside_s, wall_s, own_s, writer_s, factor, loop, pyc = run
                 load = os.getloadavg()[0]
                 print(
-                    f"| {c.name} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} | {factor:.1f} "
-                    f"| {loop:.1f} | {pyc} | {load:.1f} |",
+                    f"| {c.name} | {outside_s:.2f} | {wall_s:.2f} | {own_s:.2f} | {writer_s:.2f} "
+                    f"| {factor:.1f} | {loop:.1f} | {pyc} | {load:.1f} |",
                     flush=True,
                 )
+    if len(checkouts) > 1:
+        print(paired(checkouts, rounds))
     return 0
+
+
+def paired(checkouts: list[Path], rounds: list[list[Run]]) -> str:
+    """Each other checkout against this one, round by round: its command time over this
+    one's, and this one's loop × over its. The two ran back to back, so a machine's
+    speed, which moves by minutes, hits both alike."""
+    lines = [
+        f"\n| {checkouts[0].name} against | command time, other / this | median | min "
+        "| loop ×, this / other | median | min |\n|---|---|---|---|---|---|---|"
+    ]
+    for i, c in enumerate(checkouts[1:], start=1):
+        cmd = [r[i][0] / r[0][0] for r in rounds]
+        loop = [r[0][5] / r[i][5] for r in rounds]
+        lines.append(
+            f"| {c.name} | {', '.join(f'{x:.2f}' for x in cmd)} | {statistics.median(cmd):.2f} "
+            f"| {min(cmd):.2f} | {', '.join(f'{x:.2f}' for x in loop)} "
+            f"| {statistics.median(loop):.2f} | {min(loop):.2f} |"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

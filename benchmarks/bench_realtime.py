@@ -20,8 +20,10 @@ Beside the ratio, the same run's loop cycles and floor ticks later than 5, 20, 5
 300 and 1000 µs are counted: a paired comparison that a p99 of 2 µs moving by one
 microsecond does not swing, and that tells a stall of the machine (both late) from
 lateness of the bench's own (the loop late, the floor not). A summary per checkout and
-placement follows the table: the median ratio, how many runs meet each goal, and the
-counts summed over the runs.
+placement follows the table: the median ratio, how many runs meet each goal, the p99
+of all runs' cycles pooled against the same of the floor's ticks (a run's p99 is
+decided by a few dozen cycles; pooled, by many runs), and the counts summed over the
+runs.
 
 An independent witness: where ``cyclictest`` (rt-tests) is installed, it runs
 beside each whole command, with the same policy and priority and the run's
@@ -48,6 +50,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from hil_bench.bus.isolation import ENV_FLAG, isolated_argv
@@ -98,6 +101,9 @@ def counted(self):
     out = {"loop": [int((late > t).sum()) for t in thresholds]}
     out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
     out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
+    # every cycle's and tick's lateness, for the p99 of all runs pooled
+    out["raw_loop"] = [round(float(x), 2) for x in late]
+    out["raw_floor"] = None if ref is None else [round(float(x), 2) for x in ref]
     Path(json.loads(counts)["out"]).write_text(json.dumps(out))
     return result
 floor.ReferenceFloor.stop, floor.ConcurrentFloor.beside = kept_stop, spanned
@@ -204,6 +210,8 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "floor_p99": ref.get("p99"),
         "max": lat.get("max"),
         "floor_max": ref.get("max"),
+        "raw_loop": paired.get("raw_loop"),
+        "raw_floor": paired.get("raw_floor"),
         "late_loop": paired.get("loop"),
         "late_floor": paired.get("floor"),
         "stale": paired.get("stale"),
@@ -249,9 +257,10 @@ def main() -> int:
                 rows.setdefault((c.name, place), []).append(r)
                 _row(c, place, k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
+          "pooled p99 / floor p99 µs (all runs' cycles and ticks) | "
           f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
           "stale cycles (sum) | median round trip p50 µs | median loop p50 µs |")  # fmt: skip
-    print("|---" * 12 + "|")
+    print("|---" * 13 + "|")
     for (name, place), runs in rows.items():
         _summary(name, place, [r for r in runs if "error" not in r])
     return 0
@@ -275,6 +284,20 @@ def _summed(runs: list[dict[str, object]], key: str) -> str:
     return _counts([sum(col) for col in zip(*lists, strict=True)]) if lists else "–"
 
 
+def _pooled(runs: list[dict[str, object]]) -> str:
+    """The p99 of every run's cycles together against the same of the floor's ticks, and
+    their ratio. A 3 s run's p99 is its 30th-latest cycle, and at a p99 of 2 µs one
+    cluster of 30 cycles a few microseconds late, which this VM gives the loop and the
+    floor alike in different runs, decides a run's ratio; pooled, it does not."""
+    pairs = [(r["raw_loop"], r["raw_floor"]) for r in runs]
+    loop = [x for a, b in pairs if isinstance(a, list) and isinstance(b, list) for x in a]
+    ref = [x for a, b in pairs if isinstance(a, list) and isinstance(b, list) for x in b]
+    if not loop or not ref:
+        return "–"
+    p, f = float(np.percentile(loop, 99)), float(np.percentile(ref, 99))
+    return f"{p:.2f} / {f:.2f} = **{p / f:.2f}**" if f > 0 else f"{p:.2f} / {f:.2f}"
+
+
 def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
     """One line per checkout and placement: the goals' counts, and the paired counts summed."""
     ratios = [
@@ -287,7 +310,7 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
     span = f"{min(loads):.1f}–{max(loads):.1f}" if loads else "–"
     print(
         f"| {name} | {place} | {len(runs)} | {span} | {_median(list(ratios))} | "
-        f"{sum(x <= 1.1 for x in ratios)} of {len(ratios)} | "
+        f"{sum(x <= 1.1 for x in ratios)} of {len(ratios)} | {_pooled(runs)} | "
         f"{sum(p is not None and p <= 150 for p in p99s)} of {len(runs)} | "
         f"{_summed(runs, 'late_loop')} | {_summed(runs, 'late_floor')} | "
         f"{sum(int(r['stale']) for r in runs if isinstance(r['stale'], int))} | "
