@@ -27,7 +27,6 @@ import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import can
 import numpy as np
 
 from firmware_emulator import plant, sensors
@@ -44,6 +43,7 @@ from hil_bench.bus.codec import (
     Sender,
     SensorStatus,
 )
+from hil_bench.bus.open import InProcessBus
 from hil_bench.control import Measurement, Reference
 from hil_bench.control import hybrid as controller
 from hil_bench.core import transmission
@@ -159,13 +159,12 @@ def main() -> None:
     rows.append(row("host: controller step", us))
     host_parts.append(us)
     channel = f"bench-{uuid.uuid4().hex[:8]}"
-    with (
-        can.Bus(interface="virtual", channel=channel, ignore_config=True) as a,
-        can.Bus(interface="virtual", channel=channel, ignore_config=True) as b,
-    ):
+    # the bus the lock-step loop opens for ``virtual`` (python-can's virtual bus, cheaper
+    # copies: ``hil_bench.bus.open.InProcessBus``)
+    with InProcessBus(channel=channel) as a, InProcessBus(channel=channel) as b:
         tx = Sender("HOST")
         us = timed(lambda i: a.send(tx.encode(ActuatorCommand((1.0, 2.0)))), n)
-        rows.append(row("host: command encode + send (virtual bus)", us))
+        rows.append(row("host: command encode + send (the in-process virtual bus)", us))
         host_parts.append(us)
         while b.recv(0.0) is not None:
             pass
@@ -213,6 +212,7 @@ def main() -> None:
         r = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
         bare.append(r.report.timing.loop_realtime_factor or 0.0)
         loop = r.report.timing.loop_us
+        assert loop is not None, "a lock-step run with cycles has loop statistics"
         with_writers.append(command_factors())
         loads.append(os.getloadavg()[0])
 
