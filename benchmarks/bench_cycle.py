@@ -212,10 +212,10 @@ def main() -> None:
         r = run_scenario(sc, RunOptions(recording=False, handle_sigint=False))
         bare.append(r.report.timing.loop_realtime_factor or 0.0)
         loop = r.report.timing.loop_us
-        assert loop is not None, "a lock-step run with cycles has loop statistics"
         with_writers.append(command_factors())
         loads.append(os.getloadavg()[0])
 
+    assert loop is not None, "a lock-step run with cycles has loop statistics"
     print(
         f"machine: {platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}, {n} calls per part, plant kernel {plant.PLANT_KERNEL}"
