@@ -347,6 +347,7 @@ def summary(report: Report, run_dir: Path | None = None) -> str:
         lines.append(f"  stopped: {report.stop_reason}")
     if report.shortened:
         lines.append("  shortened run: expectations reported, not judged")
+    lines += [f"  note: {note}" for note in report.host.notes]
     rows = [
         (
             c.name,

@@ -181,6 +181,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
         ]
     aborted = d.aborted
     passed = not aborted and all(c.passed for c in checks if c.judged)
+    cut = profile_cut(sc, r.ctrl_events, buf.rows * sc.period_us * 1e-6)
     c = r.counters
     return Report(
         scenario=sc.name,
@@ -216,7 +217,7 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
             c.skipped_cycles,
             c.torque_limited_cycles,
             r.placement,
-            list(r.notes),
+            [*r.notes, *([cut] if cut else [])],
             r.realtime,
             # a child emulator inherits this install and HIL_BENCH_PLANT_KERNEL: the same kernel
             PLANT_KERNEL if r.placement != "none" else None,
@@ -232,4 +233,49 @@ def assess(sc: Scenario, r: RunRecord) -> Report:
     )
 
 
-__all__ = ["Counters", "RunRecord", "assess"]
+_THEN = "controller.contact.then"
+
+
+def profile_cut(sc: Scenario, events: list[tuple[int, ControlEvent]], end_s: float) -> str | None:
+    """What of the desired-torque profile (``controller.contact.then``) did not run, or None.
+
+    The profile starts ``ramp_s`` after the switch to torque control and needs the
+    contact held to its end; its length is known, the switch's time only once the run
+    is over. A run that ends, or a contact lost, before the end of the profile would
+    otherwise leave the user believing every segment was played.
+    """
+    contact = sc.controller.contact
+    if not contact.then:
+        return None
+    ends = list(np.cumsum([seg.duration_s for seg in contact.then]))
+    total_s = float(ends[-1])
+    switches = [e for _, e in events if e.kind == "switch" and e.to_mode == "torque"]
+    if not switches:
+        return f"{_THEN}: no switch to torque control, so the {total_s:g} s profile never ran"
+    start_s = switches[-1].t_s
+    loss = next((e for _, e in events if e.kind == "contact_loss" and e.t_s > start_s), None)
+    stop_s = loss.t_s if loss is not None else end_s
+    into_s = stop_s - start_s - contact.ramp_s
+    if into_s >= total_s - 1e-9:
+        return None
+    why = f"contact was lost at {stop_s:.3f} s" if loss is not None else "the run ended"
+    n = len(ends)
+    if into_s <= 0:
+        return (
+            f"{_THEN}: {why} before the profile began ({contact.ramp_s:g} s after the "
+            f"switch): none of its {n} segment(s) ran"
+        )
+    i = next(k for k, e in enumerate(ends) if into_s < e)
+    seg_start = float(ends[i - 1]) if i else 0.0
+    rest = (
+        f"; segments {i + 2}–{n} never ran"
+        if i + 2 < n
+        else (f"; segment {n} never ran" if i + 2 == n else "")
+    )
+    return (
+        f"{_THEN}: {why} {into_s:.3f} s into the {total_s:g} s profile: segment {i + 1} "
+        f"of {n} ran {into_s - seg_start:.3f} of its {contact.then[i].duration_s:g} s{rest}"
+    )
+
+
+__all__ = ["Counters", "RunRecord", "assess", "profile_cut"]

@@ -177,3 +177,65 @@ expect:
 """
     with pytest.raises(ScenarioError, match=r"expect\.switch\.max_overshoot_pct.*constant target"):
         load_scenario_text(text, "p.yaml")
+
+
+CUT = """
+name: cut
+duration_s: 2.0
+controller:
+  contact:
+    target_nmm: 200
+    ramp_s: 0.1
+    then:
+      - {offset_nmm: 10, duration_s: 0.5}
+      - {sine_amplitude_nmm: 20, sine_frequency_hz: 5, duration_s: 0.5}
+      - {offset_nmm: -10, duration_s: 0.5}
+reference:
+  flexion: [{from_deg: 15, to_deg: 40, speed_deg_s: 20}]
+"""
+
+
+def test_a_profile_the_run_did_not_play_to_its_end_is_said_segment_by_segment() -> None:
+    """A torque profile longer than what was left of the run was cut without a word."""
+    from hil_bench.control import ControlEvent
+    from hil_bench.run.assess import profile_cut
+
+    sc = load_scenario_text(CUT, "cut.yaml")
+
+    def switch(t: float) -> tuple[int, ControlEvent]:
+        return (round(t * 1000), ControlEvent("switch", t, "flexion", "position", "torque", 50.0))
+
+    def loss(t: float) -> tuple[int, ControlEvent]:
+        return (
+            round(t * 1000),
+            ControlEvent("contact_loss", t, "flexion", "torque", "position", 5.0),
+        )
+
+    assert "never ran" in (profile_cut(sc, [], 2.0) or "")
+    assert profile_cut(sc, [switch(0.4)], 2.0) is None  # 0.1 ramp + 1.5 s: ends at 2.0
+    note = profile_cut(sc, [switch(1.0)], 2.0)  # 0.9 s of the 1.5 s profile
+    assert note is not None
+    assert "the run ended 0.900 s into the 1.5 s profile" in note
+    assert "segment 2 of 3 ran 0.400 of its 0.5 s; segment 3 never ran" in note
+    note = profile_cut(sc, [switch(0.2), loss(0.5)], 2.0)
+    assert note is not None and "contact was lost at 0.500 s" in note
+    assert "segment 1 of 3 ran 0.200" in note and "segments 2–3 never ran" in note
+    early = profile_cut(sc, [switch(1.95)], 2.0)
+    assert early is not None and "before the profile began" in early
+    reference = "reference:\n  flexion: [{from_deg: 15, to_deg: 40, speed_deg_s: 20}]\n"
+    no_profile = load_scenario_text(CUT.split("    then:")[0] + reference, "n.yaml")
+    assert profile_cut(no_profile, [switch(1.9)], 2.0) is None
+
+
+def test_a_cut_profile_is_in_the_report_and_the_summary(tmp_path: Path) -> None:
+    import json
+
+    root = Path(__file__).parents[2]
+    scenario = root / "scenarios" / "identification_contact.yaml"  # a 7 s profile
+    r = CliRunner().invoke(main, ["run", str(scenario), "--duration", "8", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    (report,) = tmp_path.glob("*/report.json")
+    notes = json.loads(report.read_text())["host"]["notes"]
+    (cut,) = [n for n in notes if n.startswith("controller.contact.then: the run ended")]
+    assert "of 2 ran" in cut
+    assert f"note: {cut}" in r.output
