@@ -114,9 +114,8 @@ if how == "cli":
 else:
     from hil_bench.scenario.schema import load_scenario
     out, rt, duration_s, scenario, recording, canlog = argv
-    runner.run_scenario(load_scenario(scenario), runner.RunOptions(
+    runner.run_scenario(load_scenario(scenario, [f"duration_s={duration_s}"]), runner.RunOptions(
         out_dir=Path(out) / "lib", recording=recording == "1", canlog=canlog or None, rt=rt,
-        duration_s=float(duration_s),
     ))
 """
 
@@ -183,7 +182,9 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
             cmd = [sys.executable, "-c", DRIVER, counts, "lib", *args]
         else:
             cmd = [sys.executable, "-c", DRIVER, counts, "cli", "run", scenario, "--rt", rt]
-            cmd += ["--duration", str(duration_s), "--out", out, "-q", *PLACEMENTS[placement]]
+            # the scenario's own length, set (``--duration`` could only shorten it)
+            cmd += ["--set", f"duration_s={duration_s:g}", "--out", out, "-q"]
+            cmd += PLACEMENTS[placement]
         env = {**os.environ, "PYTHONPATH": str(checkout)}
         if placement == "process":  # udp_multicast: never outside a private namespace
             cmd, env = isolated_argv(cmd), {**env, ENV_FLAG: "1"}
@@ -206,6 +207,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "placement": placement,
         "load": load,
         "granted": f"{g['policy'] or 'normal'} {g['priority'] or ''}".strip(),
+        "cycles": t.get("cycles"),
         "p99": lat.get("p99"),
         "floor_p99": ref.get("p99"),
         "max": lat.get("max"),
@@ -233,7 +235,9 @@ def _ratio(a: object, b: object) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=3.0, help="seconds per run")
+    ap.add_argument(
+        "--duration", type=float, default=3.0, help="seconds per run (the scenario's duration_s)"
+    )
     ap.add_argument("--rt", choices=["off", "try", "require"], default="try")
     ap.add_argument("--placement", choices=[*PLACEMENTS, *WRITERS, "all"], default="all")
     ap.add_argument("--checkout", type=Path, action="append", default=[])
@@ -242,13 +246,14 @@ def main() -> int:
     checkouts = [ROOT, *(c.resolve() for c in args.checkout)]
     late = "/".join(str(t) for t in THRESHOLDS_US)
     print(f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}:\n")
-    print(
-        "| checkout | emulator | run | load avg | granted | p99 µs | floor p99 µs | p99 / floor | "
-        f"max µs | floor max µs | loop cycles > {late} µs | floor ticks > {late} µs | "
-        "stale cycles | round trip p50 µs | loop p50 µs | cyclictest p99 / max µs | missed | "
-        "aborted |"
-    )
-    print("|---" * 18 + "|")
+    heads = [
+        "checkout", "emulator", "run", "load avg", "granted", "cycles", "p99 µs",
+        "floor p99 µs", "p99 / floor", "max µs", "floor max µs", f"loop cycles > {late} µs",
+        f"floor ticks > {late} µs", "stale cycles", "round trip p50 µs", "loop p50 µs",
+        "cyclictest p99 / max µs", "missed", "aborted",
+    ]  # fmt: skip
+    print("| " + " | ".join(heads) + " |")
+    print("|---" * len(heads) + "|")
     rows: dict[tuple[str, str], list[dict[str, object]]] = {}
     for place in places:
         for k in range(args.runs):
@@ -323,11 +328,11 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
 def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
     head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} " + "|" * 14, flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 15, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
-        f"{head} {r['granted']} | {r['p99']} | "
+        f"{head} {r['granted']} | {r['cycles']} | {r['p99']} | "
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
         f"{r['stale']} | {r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | "
