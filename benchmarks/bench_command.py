@@ -52,8 +52,8 @@ CHILD = """
 import resource, sys, time
 t0 = time.perf_counter()
 from hil_bench import cli
-fast_exit = hasattr(cli, "run_main")
-if fast_exit:  # as the console script runs it (its start-up included)
+fast_exit = hasattr(cli, "FAST_EXIT")  # its console script ends with ``os._exit``
+if hasattr(cli, "run_main"):  # as the console script runs it (its start-up included)
     cli.run_main(sys.argv[1:])
 else:  # an older checkout
     try:

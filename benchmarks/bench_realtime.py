@@ -66,6 +66,7 @@ PLACEMENTS = {
 # writer costs the loop
 WRITERS = {"thread-bare": (False, None), "thread-log": (False, ".log"), "thread-rec": (True, None)}
 THRESHOLDS_US = (5, 20, 50, 100, 300, 1000)
+SCENARIO_S = float(yaml.safe_load(SCENARIO.read_text())["duration_s"])  # its own length
 # Each run goes through this driver: the command line (``cli``) or the library (``lib``),
 # with the loop's per-cycle lateness and the floor's ticks inside the loop's span kept
 # (wrapping public methods only, so that any checkout can be measured), and the cycles
@@ -114,8 +115,14 @@ if how == "cli":
 else:
     from hil_bench.scenario.schema import load_scenario
     out, rt, duration_s, scenario, recording, canlog = argv
-    runner.run_scenario(load_scenario(scenario, [f"duration_s={duration_s}"]), runner.RunOptions(
+    sc = load_scenario(scenario)
+    if float(duration_s) > sc.duration_s:  # longer: the scenario's own length, set
+        sc, shorter = load_scenario(scenario, [f"duration_s={duration_s}"]), None
+    else:  # shorter: as --duration does (a shortened run, its checks not judged)
+        shorter = float(duration_s)
+    runner.run_scenario(sc, runner.RunOptions(
         out_dir=Path(out) / "lib", recording=recording == "1", canlog=canlog or None, rt=rt,
+        duration_s=shorter,
     ))
 """
 
@@ -182,9 +189,14 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
             cmd = [sys.executable, "-c", DRIVER, counts, "lib", *args]
         else:
             cmd = [sys.executable, "-c", DRIVER, counts, "cli", "run", scenario, "--rt", rt]
-            # the scenario's own length, set (``--duration`` could only shorten it)
-            cmd += ["--set", f"duration_s={duration_s:g}", "--out", out, "-q"]
-            cmd += PLACEMENTS[placement]
+            # ``--duration`` only shortens a run; a longer one is the scenario's own length, set
+            longer = duration_s > SCENARIO_S
+            cmd += (
+                ["--set", f"duration_s={duration_s:g}"]
+                if longer
+                else ["--duration", str(duration_s)]
+            )
+            cmd += ["--out", out, "-q", *PLACEMENTS[placement]]
         env = {**os.environ, "PYTHONPATH": str(checkout)}
         if placement == "process":  # udp_multicast: never outside a private namespace
             cmd, env = isolated_argv(cmd), {**env, ENV_FLAG: "1"}

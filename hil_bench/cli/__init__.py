@@ -10,7 +10,12 @@ from __future__ import annotations
 import gc
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # at run time through ``__getattr__``, with click
+    from hil_bench.cli.group import LazyGroup as LazyGroup
+    from hil_bench.cli.group import main as main
+    from hil_bench.cli.group import resume_collector as resume_collector
 
 # name -> (module, attribute): a command's module is imported only when it runs, so
 # ``hil-bench run`` never pays for sweep/compare/soak (Dask, plots, experiments).

@@ -19,7 +19,7 @@ class LazyGroup(click.Group):
     """click's group with the commands imported on first use (click's documented pattern)."""
 
     invoked: str | None = None  # the command that ran, for ``entry``
-    #: Set by ``entry``: the cyclic collector is off until the command's module is imported.
+    #: Set by ``run_main``: the cyclic collector is off until the command's module is imported.
     collector_paused = False
 
     def list_commands(self, ctx: click.Context) -> list[str]:

@@ -207,8 +207,6 @@ def run(
             on_phase=None if quiet else _phase_printer(sc.name),
             rt=rt,  # type: ignore[arg-type]
         )
-        if emulator == "none" and hardware:
-            click.echo("real hardware: the scenario's plant: section is ignored", err=True)
         started.append(_dt.datetime.now(_dt.UTC))
         try:
             result = run_scenario(sc, opts)

@@ -252,30 +252,39 @@ def profile_cut(sc: Scenario, events: list[tuple[int, ControlEvent]], end_s: flo
     switches = [e for _, e in events if e.kind == "switch" and e.to_mode == "torque"]
     if not switches:
         return f"{_THEN}: no switch to torque control, so the {total_s:g} s profile never ran"
-    start_s = switches[-1].t_s
+    start_s = switches[0].t_s  # the run's first, as the switch metrics take it
     loss = next((e for _, e in events if e.kind == "contact_loss" and e.t_s > start_s), None)
     stop_s = loss.t_s if loss is not None else end_s
     into_s = stop_s - start_s - contact.ramp_s
     if into_s >= total_s - 1e-9:
         return None
-    why = f"contact was lost at {stop_s:.3f} s" if loss is not None else "the run ended"
+    why = f"contact was lost at {stop_s:.3f} s," if loss is not None else "the run ended"
     n = len(ends)
-    if into_s <= 0:
+    starts = [0.0, *(float(e) for e in ends[:-1])]
+    # the segment running when it stopped; one cut at its very start never ran
+    i = next(k for k, e in enumerate(ends) if into_s < e)
+    ran_s = into_s - starts[i]
+    if into_s <= 1e-9:
         return (
             f"{_THEN}: {why} before the profile began ({contact.ramp_s:g} s after the "
             f"switch): none of its {n} segment(s) ran"
         )
-    i = next(k for k, e in enumerate(ends) if into_s < e)
-    seg_start = float(ends[i - 1]) if i else 0.0
-    rest = (
-        f"; segments {i + 2}–{n} never ran"
-        if i + 2 < n
-        else (f"; segment {n} never ran" if i + 2 == n else "")
+    first_unrun = i + 1 if ran_s > 1e-9 else i  # 0-based
+    never = (
+        ""
+        if first_unrun >= n
+        else f"; segment {n} never ran"
+        if first_unrun == n - 1
+        else f"; segments {first_unrun + 1}–{n} never ran"
     )
-    return (
-        f"{_THEN}: {why} {into_s:.3f} s into the {total_s:g} s profile: segment {i + 1} "
-        f"of {n} ran {into_s - seg_start:.3f} of its {contact.then[i].duration_s:g} s{rest}"
+    part = (
+        f"segment {i + 1} of {n} ran {ran_s:.3f} of its {contact.then[i].duration_s:g} s"
+        if ran_s > 1e-9
+        else f"segments 1–{i} of {n} ran whole"
+        if i > 1
+        else f"segment 1 of {n} ran whole"
     )
+    return f"{_THEN}: {why} {into_s:.3f} s into the {total_s:g} s profile: {part}{never}"
 
 
 __all__ = ["Counters", "RunRecord", "assess", "profile_cut"]

@@ -217,8 +217,10 @@ def test_a_profile_the_run_did_not_play_to_its_end_is_said_segment_by_segment() 
     assert note is not None
     assert "the run ended 0.900 s into the 1.5 s profile" in note
     assert "segment 2 of 3 ran 0.400 of its 0.5 s; segment 3 never ran" in note
+    boundary = profile_cut(sc, [switch(1.4)], 2.0)  # cut as segment 2 would begin
+    assert boundary is not None and "segment 1 of 3 ran whole; segments 2–3 never ran" in boundary
     note = profile_cut(sc, [switch(0.2), loss(0.5)], 2.0)
-    assert note is not None and "contact was lost at 0.500 s" in note
+    assert note is not None and "contact was lost at 0.500 s, 0.200 s into" in note
     assert "segment 1 of 3 ran 0.200" in note and "segments 2–3 never ran" in note
     early = profile_cut(sc, [switch(1.95)], 2.0)
     assert early is not None and "before the profile began" in early
