@@ -86,6 +86,77 @@ if fast_exit:  # the console script's own exit (``cli.entry``: flush, then ``os.
 """
 
 
+# ``--timeline``: the console script's own entry, with the prestarted recording writer's
+# steps stamped (its function wrapped before the fork; the child inherits the wrapper).
+TIMELINE = """
+import importlib, sys, time
+clock = lambda: time.clock_gettime(time.CLOCK_MONOTONIC)
+stamps = sys.argv.pop(1)
+from hil_bench.bus import spool
+adopted = spool._adopted
+def timed(items, warm):
+    out = open(stamps, "a")
+    out.write(f"writer-imports {clock()}\\n")
+    for m in warm:
+        try:
+            importlib.import_module(m)
+        except ImportError:
+            pass
+    out.write(f"writer-imported {clock()}\\n")
+    out.flush()
+    def arrived(it):
+        first = next(it, None)
+        out.write(f"writer-adopted {clock()}\\n")
+        out.flush()
+        if first is not None:
+            yield first
+            yield from it
+    result = adopted(arrived(items), warm)
+    out.write(f"writer-done {clock()}\\n")
+    out.close()
+    return result
+spool._adopted = timed
+from hil_bench import cli
+cli.entry()
+"""
+STEPS = (
+    "writer-imports", "writer-imported", "opening the bus", "running", "stopping",
+    "writer-adopted", "writer-done", "exit",
+)  # fmt: skip
+
+
+def timeline(env_: dict[str, str]) -> dict[str, float]:
+    """One command, this checkout: each step's time from the spawn, s (``STEPS``)."""
+    with tempfile.TemporaryDirectory() as out:
+        stamps = Path(out) / "stamps"
+        scenario = ROOT / "scenarios" / "glass_plate_contact.yaml"
+        args = [str(stamps), "run", str(scenario), "--out", out]
+        env = {**env_, "PYTHONPATH": str(ROOT)}
+        t0 = time.clock_gettime(time.CLOCK_MONOTONIC)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", TIMELINE, *args],
+            env=env,
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        seen: dict[str, float] = {}
+        assert proc.stderr is not None
+        for line in proc.stderr:  # the run's phase lines: "<scenario>: <phase>"
+            seen.setdefault(
+                line.strip().partition(": ")[2], time.clock_gettime(time.CLOCK_MONOTONIC)
+            )
+        proc.wait()
+        seen["exit"] = time.clock_gettime(time.CLOCK_MONOTONIC)
+        if proc.returncode != 0:
+            raise SystemExit(f"the command failed ({proc.returncode})")
+        for line in stamps.read_text().splitlines() if stamps.exists() else []:
+            step, _, at = line.partition(" ")
+            seen[step] = float(at)
+    return {step: seen[step] - t0 for step in STEPS if step in seen}
+
+
 def bytecode_env(mode: str, cache: Path) -> dict[str, str]:
     """The environment for ``mode``: ``cached`` writes and reads .pyc in ``cache``."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
@@ -136,7 +207,15 @@ def main() -> int:
         help="cached: .pyc written and read, as Python does by default (after one untimed "
         "run per checkout); source: PYTHONDONTWRITEBYTECODE=1, every module compiled",
     )
+    ap.add_argument(
+        "--timeline",
+        action="store_true",
+        help="this checkout only: when each step of the command happens, the recording "
+        "writer's included",
+    )
     a = ap.parse_args()
+    if a.timeline:
+        return print_timelines(a.runs, a.bytecode)
     checkouts = [ROOT, *(c.resolve() for c in a.checkout)]
     with tempfile.TemporaryDirectory() as caches:
         # one cache per checkout: two checkouts' modules share their paths below the root
@@ -164,6 +243,21 @@ def main() -> int:
                 )
     if len(checkouts) > 1:
         print(paired(checkouts, rounds))
+    return 0
+
+
+def print_timelines(runs: int, bytecode: str) -> int:
+    """``--timeline``: one row per command, each step in s from the spawn."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = bytecode_env(bytecode, Path(cache))
+        if bytecode == "cached":
+            timeline(env)  # writes the cache, as a user's first run does
+        print(f"bytecode: {bytecode}; s from the command's spawn\n")
+        print("| " + " | ".join(STEPS) + " | load avg |\n" + "|---" * (len(STEPS) + 1) + "|")
+        for _ in range(runs):
+            t = timeline(env)
+            cells = [f"{t[s]:.3f}" if s in t else "–" for s in STEPS]
+            print(f"| {' | '.join(cells)} | {os.getloadavg()[0]:.1f} |", flush=True)
     return 0
 
 
