@@ -32,6 +32,10 @@ every run (the packages too), the worst case. The *pyc* column counts the checko
 own modules (not its virtual environment's) that the measured process imported with a
 current ``.pyc`` in its cache, of all it imported: every one with ``cached``, none with
 ``source``.
+
+``--timeline`` (this checkout only) prints when each step of the command happens, from
+its spawn: the prestarted recording writer's imports, its adoption and its end (its
+function wrapped before the fork), the run's phase lines, and the exit.
 """
 
 from __future__ import annotations
