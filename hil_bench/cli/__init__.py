@@ -62,8 +62,19 @@ def wants_pool(args: list[str]) -> bool:
 
 
 #: What the recording's writer needs: imported by a prestarted one while this process
-#: imports the command.
-RECORDING_IMPORTS = ("rerun", "hil_bench.output.trace")
+#: imports the command. A file is written through rerun's core
+#: (``hil_bench.output.rrdcore``), a viewer fed through rerun's SDK.
+RECORDING_IMPORTS = ("rerun_bindings", "pyarrow", "hil_bench.output.rrdcore")
+RECORDING_IMPORTS_SDK = ("rerun", "hil_bench.output.trace")
+
+
+def recording_imports(args: list[str]) -> tuple[str, ...]:
+    """What a prestarted writer for ``args`` imports (read before click does, a hint: the
+    writer imports what it lacks when it starts)."""
+    viewer = any(a == "--spawn" or a.split("=")[0] == "--connect" for a in args)
+    # ``hil_bench.output.rrdcore.WRITER_ENV``, not imported here: it imports numpy
+    sdk = os.environ.get("HIL_BENCH_RECORDING_WRITER", "").strip().lower() == "sdk"
+    return RECORDING_IMPORTS_SDK if viewer or sdk else RECORDING_IMPORTS
 
 
 def wants_recording(args: list[str]) -> bool:
@@ -89,14 +100,15 @@ FAST_EXIT = frozenset({"run", "validate", "list", "dbc", "replay", "params", "in
 def run_main(args: list[str] | None = None) -> object:
     """``main`` as the console script runs it; returns the exit code (``benchmarks/``)."""
     gc.disable()  # until the command is imported (``group.resume_collector``)
-    if wants_recording(sys.argv[1:] if args is None else args):
+    argv = sys.argv[1:] if args is None else args
+    if wants_recording(argv):
         from hil_bench.bus.isolation import forkable
         from hil_bench.bus.spool import RECORDING_WRITER, prestart
 
         # before the imports, click's too: the writer's import of rerun is a command's
         # longest path, and it overlaps them
         if forkable():
-            prestart(RECORDING_WRITER, RECORDING_IMPORTS)
+            prestart(RECORDING_WRITER, recording_imports(argv))
     from hil_bench.cli.group import LazyGroup, main
 
     LazyGroup.collector_paused = True

@@ -63,6 +63,18 @@ def _cycles(sc: Scenario, duration_s: float | None) -> int:
     return min(sc.cycles, max(1, round(duration_s * 1e6 / sc.period_us)))
 
 
+def recording_writer_ok(spawn: bool, connect: str | None) -> None:
+    """``HIL_BENCH_RECORDING_WRITER`` is a writer this run can use, or exit 2 saying why."""
+    from hil_bench.output.rrdcore import WriterChoiceError, core_refusal, wanted
+
+    try:
+        writer = wanted()
+    except WriterChoiceError as exc:
+        raise input_error(str(exc)) from None
+    if writer == "core" and (why := core_refusal(Path("trace.rrd"), spawn, connect)):
+        raise input_error(f"HIL_BENCH_RECORDING_WRITER=core, but {why}")
+
+
 def _phase_printer(name: str) -> Callable[[str], None]:
     def show(phase: str) -> None:
         click.echo(f"{name}: {phase}", err=True)
@@ -168,6 +180,7 @@ def run(
         except IsolationError as exc:
             click.echo(f"--isolate: {exc}", err=True)
             raise SystemExit(EXIT_INPUT) from None
+    recording_writer_ok(spawn, connect)
     extra = scenario_overrides(overrides, mode, seed)
     scenarios = load_all(files, extra)
     out_dir_ok(out_dir, "--out")

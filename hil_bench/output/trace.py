@@ -35,6 +35,7 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
     from hil_bench.control import ControlEvent, ControlOutput, Measurement
+    from hil_bench.output.rrdcore import CoreTrace
 
 # rerun is imported where a recording is written, not here: it is most of a command's
 # start-up (≈0.6 s of CPU), and a lock-step run writes its recording from a forked
@@ -330,7 +331,10 @@ class _Ev:
     root: str | None
 
 
-def _shade(rgb: tuple[int, int, int], index: int) -> tuple[int, int, int]:
+RGB = tuple[int, int, int]
+
+
+def _shade(rgb: RGB, index: int) -> RGB:
     """The first run in the kind's colour; a second one overlaid in a darker shade of it."""
     factor = 1.0 if index == 0 else 0.55
     return (round(rgb[0] * factor), round(rgb[1] * factor), round(rgb[2] * factor))
@@ -393,7 +397,90 @@ def blueprint(roots: list[str]) -> rrb.Blueprint:
     )
 
 
-class RerunTrace:
+class ChunkedTrace:
+    """What both recording writers share: rows gathered into one chunk per entity and
+    root (``chunk_rows``), each root's series styles once, and the control mode's
+    changes as text. ``RerunTrace`` sends them through rerun's SDK,
+    ``hil_bench.output.rrdcore.CoreTrace`` through its core without the SDK."""
+
+    root: str
+    roots: list[str]
+    chunk_rows: int
+    modes: dict[int, str]
+    _pending: dict[str | None, list[tuple[int, npt.NDArray[np.float64]]]]
+    _last_modes: dict[str | None, tuple[float, float]]
+    _static_logged: set[str]
+
+    def _entity(self, name: str, root: str | None = None) -> str:
+        r = self.root if root is None else root.strip("/")
+        return f"/{r}/{name}" if r else f"/{name}"
+
+    def _add_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
+        """Collect rows; send them once ``chunk_rows`` have gathered (see the module doc)."""
+        if len(block) == 0:
+            return
+        pending = self._pending.setdefault(root, [])
+        pending.append((start, block))
+        if sum(len(b) for _, b in pending) >= self.chunk_rows:
+            self._flush_root(root)
+
+    def _flush_root(self, root: str | None) -> None:
+        pending = self._pending.pop(root, [])
+        if pending:
+            start = pending[0][0]
+            self._send_block(np.concatenate([b for _, b in pending]), start, root)
+
+    def _flush_pending(self) -> None:
+        for root in list(self._pending):
+            self._flush_root(root)
+
+    def _send_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
+        raise NotImplementedError
+
+    def _series_styles(self, root: str | None) -> list[tuple[str, list[str], list[RGB]]]:
+        """(entity, names, colours) of each series view, the first time ``root`` is sent."""
+        key = root if root is not None else self.root
+        if key in self._static_logged:
+            return []
+        self._static_logged.add(key)
+        index = self.roots.index(key) if key in self.roots else 0
+        prefix = f"{root_label(key)}: " if len(self.roots) > 1 else ""
+        return [
+            (
+                self._entity(entity, root),
+                [prefix + name for name, _, _ in series],
+                [_shade(KIND_COLOURS[kind], index) for _, _, kind in series],
+            )
+            for entity, series in SERIES.items()
+        ]
+
+    def _mode_changes(
+        self, block: npt.NDArray[np.float64], start: int, root: str | None
+    ) -> list[tuple[int, str]]:
+        """The control mode by name, once at the start and at every change: (row, text)."""
+        modes = block[:, [COL["mode1"], COL["mode2"]]]
+        last = self._last_modes.get(root)
+        prev = np.vstack([modes[:1] if last is None else np.array([last]), modes[:-1]])
+        changed = np.flatnonzero(np.any(modes != prev, axis=1) & ~np.isnan(modes).any(axis=1))
+        if last is None and len(modes) and not np.isnan(modes[0]).any():
+            changed = np.unique(np.concatenate([[0], changed]))
+        out = []
+        for i in changed:
+            names = [_mode_name(v, self.modes) for v in modes[i]]
+            was = [_mode_name(v, self.modes) for v in prev[i]]
+            first = last is None and i == 0
+            text = ", ".join(
+                f"{dof}: {m}" if first else f"{dof}: {w} -> {m}"
+                for dof, w, m in zip(DOFS, was, names, strict=True)
+                if first or w != m
+            )
+            out.append((int(i), text))
+        if len(modes):
+            self._last_modes[root] = (float(modes[-1, 0]), float(modes[-1, 1]))
+        return out
+
+
+class RerunTrace(ChunkedTrace):
     """Streams a ``TraceBuffer`` and events to a Rerun recording from a writer thread."""
 
     def __init__(
@@ -449,10 +536,6 @@ class RerunTrace:
         self._thread = threading.Thread(target=self._main, name="rerun-writer", daemon=True)
         self._thread.start()
 
-    def _entity(self, name: str, root: str | None = None) -> str:
-        r = self.root if root is None else root.strip("/")
-        return f"/{r}/{name}" if r else f"/{name}"
-
     # -- called from the loop (cheap) ---------------------------------------------------
     def rows_ready(self, buf: TraceBuffer, root: str | None = None) -> None:
         """Hand rows ``[flushed, buf.rows)`` to the writer when enough have accumulated."""
@@ -483,40 +566,8 @@ class RerunTrace:
     def _send_static(self, root: str | None) -> None:
         import rerun as rr
 
-        key = root if root is not None else self.root
-        if key in self._static_logged:
-            return
-        self._static_logged.add(key)
-        index = self.roots.index(key) if key in self.roots else 0
-        prefix = f"{root_label(key)}: " if len(self.roots) > 1 else ""
-        for entity, series in SERIES.items():
-            self.rec.log(
-                self._entity(entity, root),
-                rr.SeriesLines(
-                    names=[prefix + name for name, _, _ in series],
-                    colors=[_shade(KIND_COLOURS[kind], index) for _, _, kind in series],
-                ),
-                static=True,
-            )
-
-    def _add_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
-        """Collect rows; send them once ``chunk_rows`` have gathered (see the module doc)."""
-        if len(block) == 0:
-            return
-        pending = self._pending.setdefault(root, [])
-        pending.append((start, block))
-        if sum(len(b) for _, b in pending) >= self.chunk_rows:
-            self._flush_root(root)
-
-    def _flush_root(self, root: str | None) -> None:
-        pending = self._pending.pop(root, [])
-        if pending:
-            start = pending[0][0]
-            self._send_block(np.concatenate([b for _, b in pending]), start, root)
-
-    def _flush_pending(self) -> None:
-        for root in list(self._pending):
-            self._flush_root(root)
+        for entity, names, colours in self._series_styles(root):
+            self.rec.log(entity, rr.SeriesLines(names=names, colors=colours), static=True)
 
     def _send_block(self, block: npt.NDArray[np.float64], start: int, root: str | None) -> None:
         """Rows ``block`` (cycles ``start``...) as one column batch per entity."""
@@ -543,29 +594,12 @@ class RerunTrace:
     def _send_mode_changes(
         self, block: npt.NDArray[np.float64], start: int, root: str | None
     ) -> None:
-        """The control mode by name, once at the start and at every change."""
         import rerun as rr
 
-        modes = block[:, [COL["mode1"], COL["mode2"]]]
-        last = self._last_modes.get(root)
-        prev = np.vstack([modes[:1] if last is None else np.array([last]), modes[:-1]])
-        changed = np.flatnonzero(np.any(modes != prev, axis=1) & ~np.isnan(modes).any(axis=1))
-        if last is None and len(modes) and not np.isnan(modes[0]).any():
-            changed = np.unique(np.concatenate([[0], changed]))
-        for i in changed:
-            names = [_mode_name(v, self.modes) for v in modes[i]]
-            was = [_mode_name(v, self.modes) for v in prev[i]]
-            first = last is None and i == 0
-            text = ", ".join(
-                f"{dof}: {m}" if first else f"{dof}: {w} -> {m}"
-                for dof, w, m in zip(DOFS, was, names, strict=True)
-                if first or w != m
-            )
+        for i, text in self._mode_changes(block, start, root):
             self.rec.set_time("sim_time", duration=np.timedelta64(round(block[i, 0] * 1e9), "ns"))
-            self.rec.set_time("cycle", sequence=start + int(i))
+            self.rec.set_time("cycle", sequence=start + i)
             self.rec.log(self._entity(MODE_ENTITY, root), rr.TextLog(text, level="INFO"))
-        if len(modes):
-            self._last_modes[root] = (float(modes[-1, 0]), float(modes[-1, 1]))
 
     def _send_event(self, ev: Event, root: str | None) -> None:
         import rerun as rr
@@ -625,7 +659,7 @@ def _write_recording(
     items: Iterator[Any], path: Path | None, kwargs: dict[str, Any]
 ) -> str | None:  # pragma: no cover - runs in the writer process
     """The recording's writer, in a process of its own (see ``ProcessTrace``)."""
-    trace = RerunTrace(path, **kwargs)
+    trace = _open_writer(path, kwargs)
     error: str | None = None
     for item in items:
         try:
@@ -641,6 +675,24 @@ def _write_recording(
         error = error or repr(exc)
     trace.close()
     return error or (repr(trace.error) if trace.error else None)
+
+
+def _open_writer(path: Path | None, kwargs: dict[str, Any]) -> RerunTrace | CoreTrace:
+    """The file written through rerun's core where it can be (``hil_bench.output.rrdcore``:
+    no import of rerun's SDK, most of this process's CPU), else through the SDK."""
+    from hil_bench.output import rrdcore
+
+    kwargs = dict(kwargs)
+    want = kwargs.pop("writer", "auto")
+    refused = rrdcore.core_refusal(path, kwargs.get("spawn", False), kwargs.get("connect"))
+    if want != "sdk" and path is not None and refused is None:
+        return rrdcore.CoreTrace(
+            path,
+            root=kwargs.get("root", ""),
+            chunk_rows=kwargs.get("chunk_rows"),
+            modes=kwargs["modes"],
+        )
+    return RerunTrace(path, **kwargs)
 
 
 class ProcessTrace:
@@ -682,12 +734,18 @@ class ProcessTrace:
         self.flush_rows = flush_rows
         self.error: BaseException | None = None
         self._flushed = 0
+        from hil_bench.output.rrdcore import WriterChoiceError, core_refusal, wanted
+
+        writer = wanted()
+        if writer == "core" and (why := core_refusal(path, spawn, connect)) is not None:
+            raise WriterChoiceError(f"HIL_BENCH_RECORDING_WRITER=core, but {why}")
         kwargs = {
             "root": root,
             "spawn": spawn,
             "connect": connect,
             "chunk_rows": chunk_rows,
             "modes": mode_names(),
+            "writer": writer,
         }
         self._writer = WriterProcess(
             _write_recording,
