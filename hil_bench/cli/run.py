@@ -65,14 +65,11 @@ def _cycles(sc: Scenario, duration_s: float | None) -> int:
 
 def recording_writer_ok(spawn: bool, connect: str | None) -> None:
     """``HIL_BENCH_RECORDING_WRITER`` is a writer this run can use, or exit 2 saying why."""
-    from hil_bench.output.rrdcore import WriterChoiceError, core_refusal, wanted
+    from hil_bench.output.rrdcore import choice_problem
 
-    try:
-        writer = wanted()
-    except WriterChoiceError as exc:
-        raise input_error(str(exc)) from None
-    if writer == "core" and (why := core_refusal(Path("trace.rrd"), spawn, connect)):
-        raise input_error(f"HIL_BENCH_RECORDING_WRITER=core, but {why}")
+    problem = choice_problem(Path("trace.rrd"), spawn, connect)
+    if problem is not None:
+        raise input_error(problem)
 
 
 def _phase_printer(name: str) -> Callable[[str], None]:

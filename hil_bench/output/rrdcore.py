@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,13 +43,21 @@ from hil_bench.output.trace import (
 #: ``core`` (this module; an error where it cannot be used), unset or ``auto`` (this
 #: module where it can be used).
 WRITER_ENV = "HIL_BENCH_RECORDING_WRITER"
-#: rerun releases (major.minor) whose SDK was checked to make these core calls with
-#: these arguments (0.41.0 and 0.46.1 compared call by call); the test suite compares
-#: the files on the installed one.
-CORE_RELEASES = frozenset({"0.41", "0.42", "0.43", "0.44", "0.45", "0.46"})
+#: rerun releases (major.minor) whose SDK was seen to make these core calls with these
+#: arguments: 0.41.0 and 0.46.1, compared call by call; the test suite compares the
+#: files on the installed one. Releases in between are left to the SDK.
+CORE_RELEASES = frozenset({"0.41", "0.46"})
 APPLICATION_ID = "hil_bench"
 
-__all__ = ["CORE_RELEASES", "WRITER_ENV", "CoreTrace", "WriterChoiceError", "core_refusal"]
+__all__ = [
+    "CORE_RELEASES",
+    "WRITER_ENV",
+    "CoreTrace",
+    "WriterChoiceError",
+    "choice_problem",
+    "core_refusal",
+    "wanted",
+]
 
 
 class WriterChoiceError(ValueError):
@@ -63,22 +72,50 @@ def wanted() -> str:
     return want
 
 
+def choice_problem(path: Path | None, spawn: bool, connect: str | None) -> str | None:
+    """What is wrong with ``WRITER_ENV`` for this recording (a bad value, or ``core``
+    where it cannot write), or None. Checked before a run starts."""
+    try:
+        want = wanted()
+    except WriterChoiceError as exc:
+        return str(exc)
+    if want == "core" and (why := core_refusal(path, spawn, connect)) is not None:
+        return f"{WRITER_ENV}=core, but {why}"
+    return None
+
+
 def core_refusal(path: Path | None, spawn: bool, connect: str | None) -> str | None:
-    """Why ``CoreTrace`` cannot write this recording (then the SDK does), or None."""
+    """Why ``CoreTrace`` cannot write this recording (then the SDK does), or None.
+
+    Never imports ``rerun_bindings`` here: its native threads would keep the calling
+    process from forking its writers (``hil_bench.bus.isolation.forkable``). A writer
+    that has imported it reads its own version; any other process reads the installed
+    ``rerun-sdk``'s, the same build."""
     if path is None or spawn or connect:
         return "a viewer is fed live (--spawn, --connect): rerun's SDK starts and feeds it"
-    try:
-        import rerun_bindings
-    except ImportError as exc:
-        return f"rerun_bindings does not import ({exc})"
-    release = _release(rerun_bindings.version())
+    bindings = sys.modules.get("rerun_bindings")
+    if bindings is not None:
+        version = str(bindings.version())
+    else:
+        import importlib.metadata
+        import importlib.util
+
+        try:
+            found = importlib.util.find_spec("rerun_bindings") is not None
+            version = importlib.metadata.version("rerun-sdk") if found else ""
+        except (ImportError, ValueError, importlib.metadata.PackageNotFoundError):
+            found, version = False, ""
+        if not found:
+            return "rerun_bindings is not installed"
+    release = _release(version)
     if release not in CORE_RELEASES:
         return f"rerun {release or '?'} is not one this writer was compared on"
     return None
 
 
 def _release(version: str) -> str:
-    """``0.46`` from ``rerun_bindings.version()`` (``rerun_py 0.46.1 (...) ...``)."""
+    """``0.46`` from ``rerun_bindings.version()`` (``rerun_py 0.46.1 (...) ...``) or from
+    the package's version (``0.46.1``)."""
     m = re.search(r"\b(\d+)\.(\d+)\.\d+", version)
     return f"{m.group(1)}.{m.group(2)}" if m else ""
 

@@ -734,11 +734,12 @@ class ProcessTrace:
         self.flush_rows = flush_rows
         self.error: BaseException | None = None
         self._flushed = 0
-        from hil_bench.output.rrdcore import WriterChoiceError, core_refusal, wanted
+        from hil_bench.output.rrdcore import WriterChoiceError, choice_problem, wanted
 
+        problem = choice_problem(path, spawn, connect)  # the runner checks it first
+        if problem is not None:
+            raise WriterChoiceError(problem)
         writer = wanted()
-        if writer == "core" and (why := core_refusal(path, spawn, connect)) is not None:
-            raise WriterChoiceError(f"HIL_BENCH_RECORDING_WRITER=core, but {why}")
         kwargs = {
             "root": root,
             "spawn": spawn,

@@ -223,3 +223,55 @@ def test_a_bad_writer_choice_is_one_line_and_exit_2(
     assert r.exit_code == 2, r.output
     assert message in r.output and "Traceback" not in r.output
     assert list(tmp_path.iterdir()) == []  # nothing ran
+
+
+def test_the_prestarted_writer_imports_the_core_for_a_file_the_sdk_for_a_viewer(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from hil_bench.cli import RECORDING_IMPORTS, RECORDING_IMPORTS_SDK, recording_imports
+
+    monkeypatch.delenv(rrdcore.WRITER_ENV, raising=False)
+    assert "rerun" not in RECORDING_IMPORTS and "rerun_bindings" in RECORDING_IMPORTS
+    assert recording_imports(["run", str(PAPER)]) == RECORDING_IMPORTS
+    assert recording_imports(["run", str(PAPER), "--spawn"]) == RECORDING_IMPORTS_SDK
+    assert recording_imports(["run", str(PAPER), "--connect=rerun+http://x/proxy"]) == (
+        RECORDING_IMPORTS_SDK
+    )
+    monkeypatch.setenv(rrdcore.WRITER_ENV, "sdk")
+    assert recording_imports(["run", str(PAPER)]) == RECORDING_IMPORTS_SDK
+
+
+# ``hil-bench run`` as the console script runs it, then what its own process imported.
+FORCED = """
+import json, sys
+from hil_bench import cli
+code = cli.run_main(sys.argv[1:])
+print(json.dumps({"code": code, "sdk": "rerun" in sys.modules,
+                  "core": "rerun_bindings" in sys.modules}))
+"""
+
+
+def test_a_run_told_to_use_the_core_writer_uses_it(tmp_path: Path) -> None:
+    """Review: checking ``core`` imported the core in the run's own process, whose native
+    threads then kept it from forking its writer: the SDK wrote the file from a thread."""
+    args = ["run", str(PAPER), "-q", "--duration", "0.3", "--out", str(tmp_path)]
+    env = {**__import__("os").environ, rrdcore.WRITER_ENV: "core"}
+    done = subprocess.run(
+        [sys.executable, "-c", FORCED, *args], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    seen = json.loads(done.stdout.strip().splitlines()[-1])
+    assert seen == {"code": 0, "sdk": False, "core": False}, done.stderr
+    (run_dir,) = tmp_path.iterdir()
+    assert rrd_problem(run_dir / "trace.rrd") is None
+
+
+def test_a_bad_writer_choice_stops_a_library_run_before_it_starts(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Review: ``replay`` and the pytest plugin got an aborted report, not a set-up error."""
+    from hil_bench.run.runner import RunOptions, SetupError, run_scenario
+    from hil_bench.scenario.schema import load_scenario
+
+    monkeypatch.setenv(rrdcore.WRITER_ENV, "fast")
+    with pytest.raises(SetupError, match="expected sdk, core or auto"):
+        run_scenario(load_scenario(PAPER), RunOptions(out_dir=tmp_path / "r", handle_sigint=False))
