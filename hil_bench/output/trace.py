@@ -543,6 +543,13 @@ class RerunTrace(ChunkedTrace):
             self._queue.put(_Rows(buf, self._flushed, buf.rows, root))
             self._flushed = buf.rows
 
+    def send_pending(self, buf: TraceBuffer, root: str | None = None) -> None:
+        """Hand over the rows not yet handed over, now: the run's last, so that they are
+        written while the run is assessed (``finish`` then has none left to send)."""
+        if buf.rows > self._flushed:
+            self._queue.put(_Rows(buf, self._flushed, buf.rows, root))
+            self._flushed = buf.rows
+
     def event(self, ev: Event, root: str | None = None) -> None:
         self._queue.put(_Ev(ev, root))
 
@@ -769,6 +776,13 @@ class ProcessTrace:
     def _send_rows(self, buf: TraceBuffer, root: str | None) -> None:
         self._writer.send(("rows", buf.data[self._flushed : buf.rows], self._flushed, root))
         self._flushed = buf.rows
+
+    def send_pending(self, buf: TraceBuffer, root: str | None = None) -> None:
+        """Hand over the rows not yet handed over, and give the writer its normal share of
+        the CPU: the loop is over, and the rows are written while the run is assessed."""
+        if buf.rows > self._flushed:
+            self._send_rows(buf, root)
+        self._writer.wake()
 
     def event(self, ev: Event, root: str | None = None) -> None:
         self._writer.send(("event", ev, root))

@@ -535,6 +535,11 @@ class Runner:
             if setup_error is not None:
                 raise setup_error
             first_write: str | None = None
+            if self.trace is not None:  # written while the run is assessed
+                try:
+                    self.trace.send_pending(self.rec.buf, self.opt.root or None)
+                except Exception as exc:  # as at close: the report says so
+                    self.trace.error = exc
             try:
                 record = self._record(decision, stop_info, reference, wall_s)
                 report = assess(self.sc, record)
