@@ -19,7 +19,9 @@ average is printed with each run, since "idle" is the machine's, not ours.
 Beside the ratio, the same run's loop cycles and floor ticks later than 5, 20, 50, 100,
 300 and 1000 µs are counted: a paired comparison that a p99 of 2 µs moving by one
 microsecond does not swing, and that tells a stall of the machine (both late) from
-lateness of the bench's own (the loop late, the floor not). A summary per checkout and
+lateness of the bench's own (the loop late, the floor not). The loop's cycles 5-50 µs late are also
+counted by their index mod 4: one residue far above the others is a disturbance every
+4 ms, locked to the loop's deadlines. A summary per checkout and
 placement follows the table: the median ratio, how many runs meet each goal, the p99
 of all runs' cycles pooled against the same of the floor's ticks (a run's p99 is
 decided by a few dozen cycles; pooled, by many runs), and the counts summed over the
@@ -101,6 +103,10 @@ def counted(self):
     ref = np.array(ticks.window_us(*seen["span"])) if ticks and "span" in seen else None
     out = {"loop": [int((late > t).sum()) for t in thresholds]}
     out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
+    # cycles 5-50 µs late by their index mod 4: one residue far above the others is a
+    # disturbance every 4 ms, locked to the loop's deadlines (a 250 Hz tick's period)
+    every = result.trace.column("lateness_us")
+    out["by4"] = np.bincount(np.flatnonzero((every > 5) & (every < 50)) % 4, minlength=4).tolist()
     out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
     # every cycle's and tick's lateness, for the p99 of all runs pooled
     out["raw_loop"] = [round(float(x), 2) for x in late]
@@ -229,6 +235,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "late_loop": paired.get("loop"),
         "late_floor": paired.get("floor"),
         "stale": paired.get("stale"),
+        "by4": paired.get("by4"),
         "rtt_p50": (t.get("round_trip_us") or {}).get("p50"),
         "loop_p50": (t.get("loop_us") or {}).get("p50"),
         "missed": t["missed_deadlines"],
@@ -262,7 +269,7 @@ def main() -> int:
         "checkout", "emulator", "run", "load avg", "granted", "cycles", "p99 µs",
         "floor p99 µs", "p99 / floor", "max µs", "floor max µs", f"loop cycles > {late} µs",
         f"floor ticks > {late} µs", "stale cycles", "round trip p50 µs", "loop p50 µs",
-        "cyclictest p99 / max µs", "missed", "aborted",
+        "cyclictest p99 / max µs", "missed", "aborted", "loop cycles 5–50 µs late, by cycle mod 4",
     ]  # fmt: skip
     print("| " + " | ".join(heads) + " |")
     print("|---" * len(heads) + "|")
@@ -340,7 +347,7 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
 def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
     head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} " + "|" * 15, flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 16, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
@@ -348,7 +355,7 @@ def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
         f"{r['stale']} | {r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | "
-        f"{r['aborted'] or 'no'} |",
+        f"{r['aborted'] or 'no'} | {_counts(r['by4'])} |",
         flush=True,
     )
 
