@@ -1,18 +1,21 @@
 """A run's recording written through rerun's core (``rerun_bindings``), without its SDK.
 
-Importing rerun's Python SDK is about 860 modules and 0.4-0.7 s of CPU, and in the
-main job it is the recording writer's whole start: it was as long as the command's own
-path to the end of the loop, so it set the command's time. The SDK is a layer of
-archetype classes over ``rerun_bindings``, its compiled core; ``CoreTrace`` makes the
-same core calls with the same arguments (component descriptors, Arrow types, the
-default blueprint's entities) from numpy and pyarrow alone (≈50 ms of imports).
+Importing rerun's Python SDK is about 860 modules, and in the main job it was the
+recording writer's whole start (0.59-0.69 s in ``benchmarks/bench_command.py
+--timeline``): as long as the command's own path to the end of the loop, so it set the
+command's time. The SDK is a layer of archetype classes over ``rerun_bindings``, its
+compiled core; ``CoreTrace`` makes the same core calls with the same arguments
+(component descriptors, Arrow types, the default blueprint's entities) from numpy and
+pyarrow alone: the writer's imports take 0.26-0.28 s there, numpy's and pyarrow's
+included.
 
 ``RerunTrace`` (the SDK) stays the reference: a test writes one run both ways and
 compares the two files' stores chunk by chunk with rerun's own reader, the blueprint
 included, and it is used where this writer does not go: a viewer (``--spawn``,
 ``--connect``), several runs in one recording (``compare``), a rerun release outside
-``CORE_RELEASES``, or ``HIL_BENCH_RECORDING_WRITER=sdk``. ``rerun_bindings`` is not a
-documented interface, so it is used only at the releases its output was compared on.
+``CORE_RELEASES``, a process that cannot fork its writer (a thread writes there), or
+``HIL_BENCH_RECORDING_WRITER=sdk``. ``rerun_bindings`` is not a documented interface, so
+it is used only at the releases its output was compared on.
 """
 
 from __future__ import annotations
@@ -72,16 +75,24 @@ def wanted() -> str:
     return want
 
 
-def choice_problem(path: Path | None, spawn: bool, connect: str | None) -> str | None:
+def choice_problem(
+    path: Path | None, spawn: bool, connect: str | None, *, in_thread: bool = False
+) -> str | None:
     """What is wrong with ``WRITER_ENV`` for this recording (a bad value, or ``core``
-    where it cannot write), or None. Checked before a run starts."""
+    where it cannot write), or None. Checked before a run starts. ``in_thread``: the
+    run's process cannot fork its writer, so a thread writes, through the SDK."""
     try:
         want = wanted()
     except WriterChoiceError as exc:
         return str(exc)
-    if want == "core" and (why := core_refusal(path, spawn, connect)) is not None:
-        return f"{WRITER_ENV}=core, but {why}"
-    return None
+    if want != "core":
+        return None
+    why = (
+        "this process cannot fork the recording's writer (a thread writes it, through rerun's SDK)"
+        if in_thread
+        else core_refusal(path, spawn, connect)
+    )
+    return None if why is None else f"{WRITER_ENV}=core, but {why}"
 
 
 def core_refusal(path: Path | None, spawn: bool, connect: str | None) -> str | None:
@@ -103,7 +114,7 @@ def core_refusal(path: Path | None, spawn: bool, connect: str | None) -> str | N
         try:
             found = importlib.util.find_spec("rerun_bindings") is not None
             version = importlib.metadata.version("rerun-sdk") if found else ""
-        except (ImportError, ValueError, importlib.metadata.PackageNotFoundError):
+        except (ImportError, ValueError):  # PackageNotFoundError is an ImportError
             found, version = False, ""
         if not found:
             return "rerun_bindings is not installed"

@@ -37,9 +37,10 @@ if TYPE_CHECKING:
     from hil_bench.control import ControlEvent, ControlOutput, Measurement
     from hil_bench.output.rrdcore import CoreTrace
 
-# rerun is imported where a recording is written, not here: it is most of a command's
-# start-up (≈0.6 s of CPU), and a lock-step run writes its recording from a forked
-# writer process (``ProcessTrace``), so the loop's process never needs it.
+# rerun is imported where a recording is written, not here: its SDK is most of a
+# command's start-up (≈0.6 s of CPU), and a run writes its recording from a writer
+# process (``ProcessTrace``), through rerun's core where it can
+# (``hil_bench.output.rrdcore``), so the loop's process never needs either.
 
 #: Columns of the per-cycle trace, in row order.
 COLUMNS: tuple[str, ...] = (

@@ -7,6 +7,8 @@ I/O, so a report can be rebuilt from a record in a test.
 
 from __future__ import annotations
 
+import bisect
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -247,8 +249,9 @@ def profile_cut(sc: Scenario, events: list[tuple[int, ControlEvent]], end_s: flo
     contact = sc.controller.contact
     if not contact.then:
         return None
-    ends = list(np.cumsum([seg.duration_s for seg in contact.then]))
-    total_s = float(ends[-1])
+    durations = [seg.duration_s for seg in contact.then]
+    starts = [0.0, *itertools.accumulate(durations)]  # each segment's start, then the end
+    n, total_s = len(durations), starts[-1]
     switches = [e for _, e in events if e.kind == "switch" and e.to_mode == "torque"]
     if not switches:
         return f"{_THEN}: no switch to torque control, so the {total_s:g} s profile never ran"
@@ -259,30 +262,25 @@ def profile_cut(sc: Scenario, events: list[tuple[int, ControlEvent]], end_s: flo
     if into_s >= total_s - 1e-9:
         return None
     why = f"contact was lost at {stop_s:.3f} s," if loss is not None else "the run ended"
-    n = len(ends)
-    starts = [0.0, *(float(e) for e in ends[:-1])]
-    # the segment running when it stopped; one cut at its very start never ran
-    i = next(k for k, e in enumerate(ends) if into_s < e)
-    ran_s = into_s - starts[i]
     if into_s <= 1e-9:
         return (
             f"{_THEN}: {why} before the profile began ({contact.ramp_s:g} s after the "
             f"switch): none of its {n} segment(s) ran"
         )
-    first_unrun = i + 1 if ran_s > 1e-9 else i  # 0-based
+    i = bisect.bisect_right(starts, into_s) - 1  # the segment running when it stopped
+    ran_s = into_s - starts[i]
+    if ran_s > 1e-9:
+        part = f"segment {i + 1} of {n} ran {ran_s:.3f} of its {durations[i]:g} s"
+        unrun = i + 2  # 1-based: the first segment that never ran
+    else:  # cut as segment i + 1 would begin: it never ran
+        part = f"segment 1 of {n} ran whole" if i == 1 else f"segments 1–{i} of {n} ran whole"
+        unrun = i + 1
     never = (
         ""
-        if first_unrun >= n
+        if unrun > n
         else f"; segment {n} never ran"
-        if first_unrun == n - 1
-        else f"; segments {first_unrun + 1}–{n} never ran"
-    )
-    part = (
-        f"segment {i + 1} of {n} ran {ran_s:.3f} of its {contact.then[i].duration_s:g} s"
-        if ran_s > 1e-9
-        else f"segments 1–{i} of {n} ran whole"
-        if i > 1
-        else f"segment 1 of {n} ran whole"
+        if unrun == n
+        else (f"; segments {unrun}–{n} never ran")
     )
     return f"{_THEN}: {why} {into_s:.3f} s into the {total_s:g} s profile: {part}{never}"
 

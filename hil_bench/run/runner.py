@@ -48,7 +48,7 @@ from hil_bench.control import hybrid as controller
 from hil_bench.core.clock import Clock, MonotonicClock, SimClock
 from hil_bench.faults.injection import Injection, InjectionError
 from hil_bench.output.report import RealtimeInfo, Report, try_write_report, with_artifact_errors
-from hil_bench.output.rrdcore import choice_problem, wanted
+from hil_bench.output.rrdcore import choice_problem
 from hil_bench.output.sections import FloorReference, ReplayInfo
 from hil_bench.output.trace import (
     COLUMNS,
@@ -441,15 +441,11 @@ class Runner:
             # Lock-step: a forked writer imports rerun and writes beside the run (start-up);
             # where it cannot be forked, a thread (a spawned process would start slower).
             path = run_dir / "trace.rrd" if run_dir else None
-            problem = choice_problem(path, opt.spawn, opt.connect)  # HIL_BENCH_RECORDING_WRITER
-            if problem is not None:
+            in_thread = self.lockstep and not forkable()
+            problem = choice_problem(path, opt.spawn, opt.connect, in_thread=in_thread)
+            if problem is not None:  # HIL_BENCH_RECORDING_WRITER
                 raise SetupError(problem)
-            if self.lockstep and not forkable():
-                if wanted() == "core":
-                    raise SetupError(
-                        "HIL_BENCH_RECORDING_WRITER=core, but this process cannot fork the "
-                        "recording's writer (a thread writes it, through rerun's SDK)"
-                    )
+            if in_thread:
                 self.trace = RerunTrace(path, root=opt.root, spawn=opt.spawn, connect=opt.connect)
             else:
                 self.trace = ProcessTrace(
