@@ -105,8 +105,8 @@ def run_main(args: list[str] | None = None) -> object:
         from hil_bench.bus.isolation import forkable
         from hil_bench.bus.spool import RECORDING_WRITER, prestart
 
-        # before the imports, click's too: the writer's import of rerun is a command's
-        # longest path, and it overlaps them
+        # before the imports, click's too: the writer's own imports (rerun's core, or
+        # its SDK for a viewer) overlap them
         if forkable():
             prestart(RECORDING_WRITER, recording_imports(argv))
     from hil_bench.cli.group import LazyGroup, main

@@ -277,13 +277,7 @@ class CoreTrace(ChunkedTrace):
     ) -> None:
         import rerun_bindings as rb
 
-        self.root = root.strip("/")
-        self.roots = [self.root]
-        self.chunk_rows = chunk_rows or 16384  # RerunTrace's file default
-        self.modes = modes
-        self._pending = {}
-        self._last_modes = {}
-        self._static_logged = set()
+        super().__init__(root, None, chunk_rows or 16384, modes)  # RerunTrace's file default
         self.error: BaseException | None = None
         self.flush_timeout_s = 5.0
         self._d = _Descriptors()

@@ -412,6 +412,17 @@ class ChunkedTrace:
     _last_modes: dict[str | None, tuple[float, float]]
     _static_logged: set[str]
 
+    def __init__(
+        self, root: str, roots: list[str] | None, chunk_rows: int, modes: dict[int, str]
+    ) -> None:
+        self.root = root.strip("/")
+        self.roots = [r.strip("/") for r in roots] if roots else [self.root]
+        self.chunk_rows = chunk_rows
+        self.modes = modes
+        self._pending = {}
+        self._last_modes = {}
+        self._static_logged = set()
+
     def _entity(self, name: str, root: str | None = None) -> str:
         r = self.root if root is None else root.strip("/")
         return f"/{r}/{name}" if r else f"/{name}"
@@ -505,8 +516,6 @@ class RerunTrace(ChunkedTrace):
         import rerun as rr
 
         self.path = path
-        self.root = root.strip("/")
-        self.roots = [r.strip("/") for r in roots] if roots else [self.root]
         self.rec = rr.RecordingStream("hil_bench", recording_id=recording_id)
         self.notice: str | None = None
         sinks: list[rr.FileSink | rr.GrpcSink] = []
@@ -518,6 +527,12 @@ class RerunTrace(ChunkedTrace):
                 "--spawn: no display (neither DISPLAY nor WAYLAND_DISPLAY is set), so no viewer; "
                 + (f"the recording goes to {path}" if path else "nothing is recorded")
             )
+        super().__init__(
+            root,
+            roots,
+            chunk_rows or (1000 if spawn or connect else 16384),
+            modes if modes is not None else mode_names(),
+        )
         if spawn:
             rr.spawn(port=9876, connect=False, hide_welcome_screen=True)
             sinks.append(rr.GrpcSink("rerun+http://127.0.0.1:9876/proxy"))
@@ -525,15 +540,10 @@ class RerunTrace(ChunkedTrace):
             sinks.append(rr.GrpcSink(connect))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint(self.roots))
         self.flush_rows = flush_rows
-        self.chunk_rows = chunk_rows or (1000 if spawn or connect else 16384)
-        self.modes = modes if modes is not None else mode_names()
-        self._pending: dict[str | None, list[tuple[int, npt.NDArray[np.float64]]]] = {}
-        self._last_modes: dict[str | None, tuple[float, float]] = {}
         self.flush_timeout_s = 5.0
         self._queue: queue.SimpleQueue[_Rows | _Ev | None] = queue.SimpleQueue()
         self._flushed = 0
         self.error: BaseException | None = None
-        self._static_logged: set[str] = set()
         self._thread = threading.Thread(target=self._main, name="rerun-writer", daemon=True)
         self._thread.start()
 
