@@ -3,6 +3,7 @@
     python benchmarks/bench_realtime.py                       # --rt try, 3 runs each, 3 s
     python benchmarks/bench_realtime.py --runs 5 --rt require --placement process
     python benchmarks/bench_realtime.py --checkout ../baseline   # runs alternate with it
+    python benchmarks/bench_realtime.py --arm host.realtime.tick_clearance=false
 
 Each run is a whole ``hil-bench run`` command on ``scenarios/realtime_contact.yaml``:
 the in-process emulator on python-can's ``virtual`` bus, and ``--emulator process``
@@ -11,7 +12,9 @@ outside one); ``thread-bare`` is the in-process case with no writer at all (no
 recording, no traffic log), ``thread-log`` with the traffic log alone and ``thread-rec``
 with the recording alone, through the library: which writer costs the loop what.
 With ``--checkout``, every run of this checkout is followed by the same run of each
-other checkout (``PYTHONPATH``), so a shared machine's load hits them alike.
+other checkout (``PYTHONPATH``), so a shared machine's load hits them alike; with
+``--arm KEY=VALUE``, by the same run of this checkout with that scenario value set
+(an A/B of one setting, e.g. the loop's placement clear of the kernel's tick).
 The bench's send lateness is set beside the floor's (a bare sleep-loop process on the
 loop's CPU, one priority above it, running during the run). Goals (issue 13):
 p99 ≤ 1.1 × the floor's p99, and p99 ≤ 150 µs when the machine is idle; the load
@@ -120,10 +123,11 @@ if how == "cli":
     main(argv, prog_name="hil-bench")
 else:
     from hil_bench.scenario.schema import load_scenario
-    out, rt, duration_s, scenario, recording, canlog = argv
-    sc = load_scenario(scenario)
+    out, rt, duration_s, scenario, recording, canlog, sets = argv
+    sets = json.loads(sets)
+    sc = load_scenario(scenario, sets)
     if float(duration_s) > sc.duration_s:  # longer: the scenario's own length, set
-        sc, shorter = load_scenario(scenario, [f"duration_s={duration_s}"]), None
+        sc, shorter = load_scenario(scenario, [*sets, f"duration_s={duration_s}"]), None
     else:  # shorter: as --duration does (a shortened run, its checks not judged)
         shorter = float(duration_s)
     runner.run_scenario(sc, runner.RunOptions(
@@ -183,7 +187,9 @@ def histogram_p99_max(text: str) -> tuple[float | None, float | None]:
     return 30000.0, float(top) if top is not None else None
 
 
-def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[str, object]:
+def one_run(
+    checkout: Path, placement: str, rt: str, duration_s: float, sets: list[str]
+) -> dict[str, object]:
     scenario = str(checkout / SCENARIO.relative_to(ROOT))
     with tempfile.TemporaryDirectory() as out:
         load = os.getloadavg()[0]
@@ -192,6 +198,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         if placement in WRITERS:
             recording, canlog = WRITERS[placement]
             args = [out, rt, str(duration_s), scenario, "1" if recording else "0", canlog or ""]
+            args.append(json.dumps(sets))
             cmd = [sys.executable, "-c", DRIVER, counts, "lib", *args]
         else:
             cmd = [sys.executable, "-c", DRIVER, counts, "cli", "run", scenario, "--rt", rt]
@@ -203,6 +210,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
                 else ["--duration", str(duration_s)]
             )
             cmd += ["--out", out, "-q", *PLACEMENTS[placement]]
+            cmd += [w for kv in sets for w in ("--set", kv)]
         env = {**os.environ, "PYTHONPATH": str(checkout)}
         if placement == "process":  # udp_multicast: never outside a private namespace
             cmd, env = isolated_argv(cmd), {**env, ENV_FLAG: "1"}
@@ -221,6 +229,8 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
     ref = (t.get("reference") or {}).get("lateness_us") or {}
     lat = t["lateness_us"] or {}
     g = rep["host"]["realtime"]
+    after = g.get("tick_after_deadline_us")  # absent before the tick's placement
+    tick = "/".join(f"{x:g}" for x in after) if after else (g.get("tick_note") or "–")
     return {
         "placement": placement,
         "load": load,
@@ -236,6 +246,7 @@ def one_run(checkout: Path, placement: str, rt: str, duration_s: float) -> dict[
         "late_floor": paired.get("floor"),
         "stale": paired.get("stale"),
         "by4": paired.get("by4"),
+        "tick": tick,
         "rtt_p50": (t.get("round_trip_us") or {}).get("p50"),
         "loop_p50": (t.get("loop_us") or {}).get("p50"),
         "missed": t["missed_deadlines"],
@@ -260,9 +271,19 @@ def main() -> int:
     ap.add_argument("--rt", choices=["off", "try", "require"], default="try")
     ap.add_argument("--placement", choices=[*PLACEMENTS, *WRITERS, "all"], default="all")
     ap.add_argument("--checkout", type=Path, action="append", default=[])
+    ap.add_argument(
+        "--arm",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="also run this checkout with this scenario value set (repeat for one arm of several)",
+    )
     args = ap.parse_args()
     places = [*PLACEMENTS, *WRITERS] if args.placement == "all" else [args.placement]
-    checkouts = [ROOT, *(c.resolve() for c in args.checkout)]
+    checkouts: list[tuple[Path, str, list[str]]] = [(ROOT, ROOT.name, [])]
+    if args.arm:
+        checkouts.append((ROOT, f"{ROOT.name} {' '.join(args.arm)}", list(args.arm)))
+    checkouts += [(c.resolve(), c.resolve().name, []) for c in args.checkout]
     late = "/".join(str(t) for t in THRESHOLDS_US)
     print(f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}:\n")
     heads = [
@@ -270,16 +291,17 @@ def main() -> int:
         "floor p99 µs", "p99 / floor", "max µs", "floor max µs", f"loop cycles > {late} µs",
         f"floor ticks > {late} µs", "stale cycles", "round trip p50 µs", "loop p50 µs",
         "cyclictest p99 / max µs", "missed", "aborted", "loop cycles 5–50 µs late, by cycle mod 4",
+        "tick step after deadline µs",
     ]  # fmt: skip
     print("| " + " | ".join(heads) + " |")
     print("|---" * len(heads) + "|")
     rows: dict[tuple[str, str], list[dict[str, object]]] = {}
     for place in places:
         for k in range(args.runs):
-            for c in checkouts:
-                r = one_run(c, place, args.rt, args.duration)
-                rows.setdefault((c.name, place), []).append(r)
-                _row(c, place, k, r)
+            for path, name, sets in checkouts:
+                r = one_run(path, place, args.rt, args.duration, sets)
+                rows.setdefault((name, place), []).append(r)
+                _row(name, place, k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
           "pooled p99 / floor p99 µs (all runs' cycles and ticks) | "
           f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
@@ -344,10 +366,10 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
     )
 
 
-def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
-    head = f"| {checkout.name} | {place} | {k + 1} | {r['load']:.1f} |"
+def _row(name: str, place: str, k: int, r: dict[str, object]) -> None:
+    head = f"| {name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} " + "|" * 16, flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 17, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
@@ -355,7 +377,7 @@ def _row(checkout: Path, place: str, k: int, r: dict[str, object]) -> None:
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
         f"{r['stale']} | {r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | "
-        f"{r['aborted'] or 'no'} | {_counts(r['by4'])} |",
+        f"{r['aborted'] or 'no'} | {_counts(r['by4'])} | {r['tick']} |",
         flush=True,
     )
 

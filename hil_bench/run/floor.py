@@ -163,10 +163,16 @@ def above(policy: str, priority: int) -> int:
     return min(priority + 1, 99) if policy != "normal" else priority
 
 
+def offset_ns(period_ns: int, spin_ns: int) -> int:
+    """How far the floor's deadlines are after the loop's: (period + spin) / 2, so that
+    each one's spin ends half a period from the other's."""
+    return (period_ns + spin_ns) // 2
+
+
 def beside_ns(loop_t0_ns: int, period_ns: int, spin_ns: int, now_ns: int) -> int:
-    """The floor's next deadline after ``now_ns`` on the grid (period + spin) / 2 after the
-    loop's (``loop_t0_ns`` + k periods): each one's spin ends half a period from the other's."""
-    grid = loop_t0_ns + (period_ns + spin_ns) // 2
+    """The floor's next deadline after ``now_ns`` on its grid ``offset_ns`` after the
+    loop's (``loop_t0_ns`` + k periods)."""
+    grid = loop_t0_ns + offset_ns(period_ns, spin_ns)
     k = max(0, -(-(now_ns + spin_ns - grid) // period_ns))  # the first one not yet spun into
     return grid + k * period_ns
 
@@ -345,6 +351,7 @@ class ConcurrentFloor:
             spin_ns=spin_ns,
             cpu=cpu,
         )
+        self.spin_ns = spin_ns
         self._running = False
         self._window_ns: tuple[int, int] | None = None
 
@@ -365,6 +372,11 @@ class ConcurrentFloor:
             pass
         except FloorError as exc:
             warn(f"{exc}: no reference floor in this run")
+
+    @property
+    def offset_ns(self) -> int | None:
+        """How far the floor's deadlines will be after the loop's; None: no floor runs."""
+        return offset_ns(self.period_us * 1000, self.spin_ns) if self._running else None
 
     @contextmanager
     def beside(self, loop_t0_ns: int | None = None) -> Iterator[None]:

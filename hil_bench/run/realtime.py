@@ -45,6 +45,8 @@ from functools import partial
 from typing import Any, Literal, Protocol
 
 from hil_bench.core.rtinfo import RealtimeInfo, RtRequest
+from hil_bench.run.tick import TickGrid
+from hil_bench.run.tick import measure as measure_tick
 
 RtPolicy = Literal["fifo", "rr"]
 
@@ -74,6 +76,7 @@ class RtSettings:
     emulator_cpu: int | None = None  # None: another CPU than the loop's, if there is one
     mlock: bool = True
     rttime_limit_ms: float = 200.0
+    tick_clearance: bool = True  # the loop's deadlines placed clear of the kernel's tick
 
 
 class OsApi(Protocol):
@@ -101,6 +104,11 @@ class OsApi(Protocol):
 
     def on_sigxcpu(self, handler: Callable[[], None]) -> Callable[[], None] | None:
         """Install ``handler`` for SIGXCPU; return an undo, or None where it cannot be."""
+        ...
+
+    def tick_grid(self) -> TickGrid | str:
+        """The kernel tick's grid as the calling thread's CPU sees it, or why there is none
+        (``hil_bench.run.tick``)."""
         ...
 
 
@@ -150,6 +158,9 @@ class LinuxOs:
             signal.signal(signal.SIGXCPU, old)
 
         return restore
+
+    def tick_grid(self) -> TickGrid | str:
+        return measure_tick()
 
 
 #: What the OS granted; it goes into the report as ``host.realtime``.

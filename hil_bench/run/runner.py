@@ -75,6 +75,7 @@ from hil_bench.run.peer import (
 )
 from hil_bench.run.realtime import (
     Granted,
+    LinuxOs,
     OsApi,
     RealtimeError,
     RtRequest,
@@ -94,6 +95,7 @@ from hil_bench.run.supervisor import (
     StopKind,
     Supervisor,
 )
+from hil_bench.run.tick import TickGrid, clear_shift, keep_clear_ns
 from hil_bench.scenario.schema import Scenario, reference_arrays
 
 #: Signals that stop a run safely (DISABLE, report kept); the CLI exits 128 + n.
@@ -204,6 +206,7 @@ class Runner:
         self._stalled: list[bool] = []
         self.rt = self._rt_settings()
         self.rt_granted = Granted(self.rt.request)
+        self._tick: TickGrid | None = None  # the kernel tick's grid, measured before ENABLE
         fifo = self.rt.request != "off"
         self.floor = ConcurrentFloor(  # real time: started with the run, judged beside it
             period_us=scenario.period_us,
@@ -396,6 +399,7 @@ class Runner:
             emulator_cpu=rt.emulator_cpu,
             mlock=rt.mlock,
             rttime_limit_ms=rt.rttime_limit_ms,
+            tick_clearance=rt.tick_clearance,
         )
 
     @contextmanager
@@ -416,9 +420,41 @@ class Runner:
                 companions=[tid] if tid is not None else [],
             ) as granted:
                 self.rt_granted = granted
+                self._tick = self._measure_tick()
                 yield
         except RealtimeError as exc:
             raise SetupError(f"{exc} (--rt=require)") from None
+
+    def _measure_tick(self) -> TickGrid | None:
+        """The kernel tick's grid, on the loop's CPU under its policy and before ENABLE (a
+        spin of about four tick periods); None: the loop is not placed clear of it."""
+        if self.rt.request == "off":
+            return None
+        if not self.rt.tick_clearance:
+            self.rt_granted.tick_note = "host.realtime.tick_clearance is false"
+            return None
+        found = (self.opt.realtime_os or LinuxOs()).tick_grid()
+        if isinstance(found, str):
+            self.rt_granted.tick_note = found
+            return None
+        self.rt_granted.tick_period_us = found.period_ns / 1000
+        return found
+
+    def _first_deadline(self, t0_ns: int) -> int:
+        """``t0_ns``, or moved by less than a period so that the tick's ends keep clear of
+        the loop's deadlines and the floor's (``hil_bench.run.tick``)."""
+        if self._tick is None:
+            return t0_ns
+        spans = keep_clear_ns(self.period_ns, self.floor.offset_ns)
+        placed = clear_shift(t0_ns, self.period_ns, self._tick, spans)
+        if isinstance(placed, str):
+            self.rt_granted.tick_note = placed
+            return t0_ns
+        self.rt_granted.tick_shift_us = round(placed.shift_ns / 1000, 1)
+        self.rt_granted.tick_after_deadline_us = [
+            round(x / 1000, 1) for x in placed.after_deadline_ns
+        ]
+        return t0_ns + placed.shift_ns
 
     def _adopt_child(self, peer: Peer) -> None:
         """A ``--emulator process`` child gets the loop's policy only now that its DSP has
@@ -499,7 +535,8 @@ class Runner:
                         self._adopt_child(peer)
                         assert self.loop is not None
                         self.pacer = Pacer(
-                            self.clock, self.period_ns, enabled_ns + self.period_ns,
+                            self.clock, self.period_ns,
+                            self._first_deadline(enabled_ns + self.period_ns),
                             realtime=not self.lockstep,
                         )  # fmt: skip
                         self.inj.arm(self.pacer.t0_ns)  # time zero of the faults; plausibility

@@ -346,6 +346,12 @@ class RealtimeSettings(Declared):
         doc="RLIMIT_RTTIME: CPU the loop may burn under SCHED_FIFO without blocking before it "
         "is demoted (a 1 kHz loop blocks every period; this only stops a runaway spin)",
     )
+    tick_clearance: bool = param(
+        True,
+        unit="",
+        doc="place the loop's deadlines (and the floor's) where the kernel's scheduler tick "
+        "does not end on them; false: where ENABLE puts them (to see what the tick costs)",
+    )
 
 
 class HostSettings(Declared):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import gc
 import itertools
@@ -31,7 +32,8 @@ from hil_bench.run.realtime import (
     plan_cpus,
     realtime_loop,
 )
-from hil_bench.run.runner import RunOptions, SetupError, run_scenario
+from hil_bench.run.runner import Runner, RunOptions, SetupError, run_scenario
+from hil_bench.run.tick import LOOP_WINDOW_NS, TickGrid
 from hil_bench.scenario.schema import ScenarioError, TimingExpect, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,6 +55,7 @@ class FakeOs:
         self.calls: list[str] = []
         self.gone: set[int] = set()  # thread ids that have ended
         self.child_rttime: dict[int, tuple[int, int]] = {}  # other processes' RLIMIT_RTTIME
+        self.tick: TickGrid | str = "no tick (a fake OS)"  # what ``tick_grid`` answers
 
     def _check(self, name: str, tid: int = 0) -> None:
         self.calls.append(name)
@@ -102,6 +105,10 @@ class FakeOs:
             self.sigxcpu = None
 
         return restore
+
+    def tick_grid(self) -> TickGrid | str:
+        self.calls.append("tick_grid")
+        return self.tick
 
 
 TRY = RtSettings(request="try", priority=70)
@@ -280,6 +287,46 @@ def test_runner_records_what_was_granted_and_gives_the_dsp_thread_the_policy():
     assert g.companions == 1  # the in-process emulator's DSP thread
     assert [e.kind for e in rep.events].count("realtime") == 1
     assert all(v == (OTHER, 0) for v in fake.sched.values())  # all restored
+
+
+def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where():
+    """The first deadline moves so that the tick's steps fall in the middle of the span
+    the loop leaves free (no floor here: the loop's own span only), and the report's
+    figure is where they really fall after the pacer's deadlines."""
+    period = 1_000_000
+    fake = FakeOs()
+    fake.tick = TickGrid(period_ns=4_000_000, end_ns=123_456_789, spread_ns=0)
+    opts = RunOptions(
+        recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
+        rt="try", realtime_os=fake,
+    )  # fmt: skip
+    runner = Runner(_realtime_scenario(), opts)
+    rep = runner.run().report
+    g = rep.host.realtime
+    assert runner.pacer is not None and "tick_grid" in fake.calls
+    after_us = ((fake.tick.end_ns - runner.pacer.t0_ns) % period) / 1000
+    assert g.tick_after_deadline_us == [pytest.approx(after_us, abs=0.1)]
+    assert g.tick_period_us == 4000 and g.tick_note is None
+    assert g.tick_shift_us is not None and 0 <= g.tick_shift_us < 1000
+    lo, hi = LOOP_WINDOW_NS[1] / 1000, period / 1000 + LOOP_WINDOW_NS[0] / 1000
+    assert abs(after_us - (lo + hi) / 2) <= 5.0  # the middle of the free span, ±1 step
+
+
+def test_no_tick_or_tick_clearance_off_leaves_the_deadline_and_says_why():
+    fake = FakeOs()
+    fake.tick = TickGrid(period_ns=4_000_000, end_ns=0, spread_ns=0)
+    opts = RunOptions(
+        recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
+        rt="try", realtime_os=fake,
+    )  # fmt: skip
+    g = run_scenario(_realtime_scenario("host.realtime.tick_clearance=false"), opts).report
+    rt = g.host.realtime
+    assert "tick_grid" not in fake.calls  # not even measured
+    assert rt.tick_shift_us is None and rt.tick_note == "host.realtime.tick_clearance is false"
+    fake = FakeOs()  # answers why there is no tick
+    rt = run_scenario(_realtime_scenario(), dataclasses.replace(opts, realtime_os=fake)).report
+    assert rt.host.realtime.tick_note == "no tick (a fake OS)"
+    assert rt.host.realtime.tick_after_deadline_us is None
 
 
 def test_lockstep_ignores_rt_with_a_note():

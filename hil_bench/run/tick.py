@@ -1,0 +1,167 @@
+"""The kernel's scheduler tick, and a real-time loop's phase clear of it.
+
+The tick's handler runs for tens of microseconds on the CPU it fires on. When it
+straddles a deadline, the loop woken for that deadline (or the floor) is late by
+the rest of it, however long its spin. On this VM (CONFIG_HZ=250, a nested
+guest) deadlines 10-50 µs before a tick's end were 13-32 µs late (median),
+against under 1 µs at every other phase of the tick (``benchmarks/bench_tick.py``).
+The tick's period is fixed (the resolution of ``CLOCK_MONOTONIC_COARSE``) and so
+is its phase: every CPU ticks on one grid, unless the kernel boots with
+``skew_tick=1``. So a 1 kHz loop whose deadlines fall at that phase has every
+fourth cycle late for the whole run, one a little away has none, and a floor
+600 µs away sees the other phase: the loop's p99 against the floor's was a matter
+of where ENABLE happened to land (0.36 in one round, 5.6 in another, the same code).
+
+A real-time run therefore measures the tick before ENABLE (``measure``: the coarse
+clock steps when the tick's handler updates the time, and a spin sees when), and
+moves the loop's first deadline by less than a period (``clear_shift``) so that
+tick ends fall as far as they can from the loop's deadlines and the cycle's work
+after them, and from the floor's deadlines. The report gives where the tick ended
+up (``host.realtime.tick_*``); ``host.realtime.tick_clearance: false`` turns it off.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+_COARSE = getattr(time, "CLOCK_MONOTONIC_COARSE", 6)
+
+#: Samples of the tick's step. A step is seen as it is made when another CPU updates
+#: the time, and only after its own handler when this CPU does (10-60 µs later, measured
+#: with ``benchmarks/bench_tick.py``), and, rarely, at another moment (a CPU leaving
+#: idle updates the time too): the earliest step that half the samples follow within
+#: ``STEADY_NS`` is the tick's.
+SAMPLES = 6
+STEADY_NS = 80_000
+#: Candidate shifts per period (5 µs apart at 1 kHz).
+STEPS = 200
+#: More distinct tick phases than this within a period (a tick period that is not a
+#: multiple of the loop's, e.g. CONFIG_HZ=300) leave no phase to keep clear.
+MAX_PHASES = 8
+#: Where the tick's step is harmful, relative to the loop's deadline: deadlines from 20 µs
+#: before it to 50 µs after it were late (the handler straddles them), and the cycle's own
+#: work follows its deadline (a real-time cycle's loop_us here: 40-90 µs). The floor does
+#: little after its deadline.
+LOOP_WINDOW_NS = (-60_000, 150_000)
+FLOOR_WINDOW_NS = (-60_000, 80_000)
+
+
+@dataclass(frozen=True)
+class TickGrid:
+    """The kernel tick as the loop's CPU sees it: ``end_ns`` + k * ``period_ns`` are the
+    CLOCK_MONOTONIC times at which the tick steps the coarse clock."""
+
+    period_ns: int
+    end_ns: int
+    spread_ns: int  # of the samples that follow it within STEADY_NS
+
+
+def tick_period_ns() -> int | None:
+    """The tick's period: the coarse clock's resolution (a jiffy), where there is one."""
+    try:
+        res = time.clock_getres(_COARSE)
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return None
+    return round(res * 1e9) if 0 < res < 1.0 else None
+
+
+def measure(
+    now_ns: Callable[[], int] = time.monotonic_ns,
+    coarse_ns: Callable[[], int] = lambda: time.clock_gettime_ns(_COARSE),
+    *,
+    period_ns: int | None = None,
+    cmdline: str | None = None,
+    samples: int = SAMPLES,
+) -> TickGrid | str:
+    """The tick's grid, seen by spinning on the coarse clock ``samples`` times (about
+    that many tick periods); or why there is none, in words for the report."""
+    period = period_ns if period_ns is not None else tick_period_ns()
+    if period is None or not 50_000 <= period <= 100_000_000:
+        return "no scheduler tick period (CLOCK_MONOTONIC_COARSE has no jiffy resolution)"
+    line = cmdline if cmdline is not None else _cmdline()
+    if "skew_tick=1" in line.split():
+        return "the kernel skews each CPU's tick (skew_tick=1): no one phase to keep clear of"
+    ends: list[int] = []
+    for _ in range(samples):
+        before = coarse_ns()
+        give_up = now_ns() + 3 * period
+        while True:
+            t = now_ns()
+            if coarse_ns() != before:
+                ends.append(t)
+                break
+            if t > give_up:
+                return "the coarse clock did not step within 3 tick periods (a tickless CPU)"
+    base = ends[0]
+    offsets = sorted((t - base + period // 2) % period - period // 2 for t in ends)
+    need = (len(offsets) + 1) // 2
+    for first in offsets:
+        near = [x for x in offsets if first <= x <= first + STEADY_NS]
+        if len(near) >= need:
+            return TickGrid(period, base + first, near[-1] - first)
+    spread = (offsets[-1] - offsets[0]) / 1000
+    return f"the tick's phase was unsteady (steps {spread:.0f} µs apart: a stalling machine)"
+
+
+def _cmdline() -> str:
+    try:
+        return Path("/proc/cmdline").read_text()
+    except OSError:
+        return ""
+
+
+def keep_clear_ns(period_ns: int, floor_offset_ns: int | None) -> list[tuple[int, int]]:
+    """The spans (relative to the loop's deadline, mod the period) where a tick should not
+    end: the loop's, and the floor's when one runs ``floor_offset_ns`` after the loop."""
+    spans = [LOOP_WINDOW_NS]
+    if floor_offset_ns is not None:
+        spans.append((floor_offset_ns + FLOOR_WINDOW_NS[0], floor_offset_ns + FLOOR_WINDOW_NS[1]))
+    return spans
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the loop's first deadline moved (``shift_ns``, less than a period) and where
+    tick ends then fall after each deadline (``after_deadline_ns``, one per tick phase);
+    ``clearance_ns``: the nearest of them to a span to keep clear."""
+
+    shift_ns: int
+    after_deadline_ns: tuple[int, ...]
+    clearance_ns: int
+
+
+def clear_shift(
+    t0_ns: int, period_ns: int, grid: TickGrid, spans: Sequence[tuple[int, int]]
+) -> Placement | str:
+    """The smallest shift of ``t0_ns`` (the loop's first deadline) that puts tick ends
+    farthest from ``spans``; or why no phase is clear (too many tick phases a period)."""
+    phases = period_ns // math.gcd(period_ns, grid.period_ns)
+    if phases > MAX_PHASES:
+        return (
+            f"a tick every {grid.period_ns / 1000:g} µs ends at {phases} phases of the "
+            f"{period_ns / 1000:g} µs cycle: none is clear of it"
+        )
+    ends = [(grid.end_ns + j * grid.period_ns - t0_ns) % period_ns for j in range(phases)]
+    step = max(period_ns // STEPS, 1)
+    best: Placement | None = None
+    for shift in range(0, period_ns, step):
+        after = tuple(sorted((e - shift) % period_ns for e in ends))
+        clearance = min(_distance(x, span, period_ns) for x in after for span in spans)
+        if best is None or clearance > best.clearance_ns:
+            best = Placement(shift, after, clearance)
+    assert best is not None
+    return best
+
+
+def _distance(x: int, span: tuple[int, int], period_ns: int) -> int:
+    """How far ``x`` is from ``span`` on a circle of ``period_ns`` (0 inside it)."""
+    lo, hi = span[0] % period_ns, span[1] % period_ns
+    inside = lo <= x <= hi if lo <= hi else (x >= lo or x <= hi)
+    return 0 if inside else min((lo - x) % period_ns, (x - hi) % period_ns)
+
+
+__all__ = ["Placement", "TickGrid", "clear_shift", "keep_clear_ns", "measure", "tick_period_ns"]
