@@ -22,23 +22,27 @@ average is printed with each run, since "idle" is the machine's, not ours.
 Beside the ratio, the same run's loop cycles and floor ticks later than 5, 20, 50, 100,
 300 and 1000 µs are counted: a paired comparison that a p99 of 2 µs moving by one
 microsecond does not swing, and that tells a stall of the machine (both late) from
-lateness of the bench's own (the loop late, the floor not). The loop's cycles 5-50 µs late are also
-counted by their index mod 4: one residue far above the others is a disturbance every
-4 ms, locked to the loop's deadlines. A summary per checkout and
+lateness of the bench's own (the loop late, the floor not). The loop's cycles and the
+floor's ticks 5-50 µs late are also counted by their index mod 4: one residue far above
+the others is a disturbance every 4 ms at a fixed phase (the kernel's tick), two of
+them one every 2 ms. A summary per checkout and
 placement follows the table: the median ratio, how many runs meet each goal, the p99
 of all runs' cycles pooled against the same of the floor's ticks (a run's p99 is
 decided by a few dozen cycles; pooled, by many runs), and the counts summed over the
 runs.
 
-An independent witness: where ``cyclictest`` (rt-tests) is installed, it runs
-beside each whole command, with the same policy and priority and the run's
-period (``-m -p 80 -i 1000 -q -h 30000``, unpinned, as one would run it by
-hand), and its p99 and max from the histogram go into the same row. When the
-bench and the floor are late while cyclictest was too, the machine was
-stalling; when cyclictest is low and the bench high, the bench is at fault.
-It covers the whole command (start-up too), and at the same priority the
-bench's own FIFO threads can delay it: an upper bound of the machine's own.
-Nothing here needs it.
+An independent witness, off by default: with ``--witness pinned`` (on a CPU that is
+not the loop's) or ``loose`` (anywhere, as one would run it by hand), ``cyclictest``
+(rt-tests) runs beside each whole command with the same policy and priority and the
+run's period (``-m -p 80 -i 1000 -q -h 30000``), and its p99 and max from the
+histogram go into the same row: when the bench and the floor are late while
+cyclictest was too, the machine was stalling. Off by default because it perturbs
+what it witnesses: beside a bare 1 kHz sleep loop on the loop's CPU, a loose
+cyclictest made every second cycle of that loop 5-50 µs late in 4 of 21 runs of 8 s
+(p99 17-23 µs, where the machine was not stalling), in none of 9 runs without it, and
+pinned to the other CPU in 1 of 12, weaker (p99 4.7 µs; a one-off probe, 07:32-07:38
+UTC). The floor tells a stall from the bench's own lateness without it (both late, or
+only the loop).
 Prints a Markdown table; a benchmark, not a test: nothing here asserts.
 """
 
@@ -107,10 +111,32 @@ def counted(self):
     out = {"loop": [int((late > t).sum()) for t in thresholds]}
     out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
     # cycles 5-50 µs late by their index mod 4: one residue far above the others is a
-    # disturbance every 4 ms, locked to the loop's deadlines (a 250 Hz tick's period)
+    # disturbance every 4 ms at a fixed phase (a 250 Hz tick's period); two, every 2 ms
     every = result.trace.column("lateness_us")
     out["by4"] = np.bincount(np.flatnonzero((every > 5) & (every < 50)) % 4, minlength=4).tolist()
     out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
+    # the floor's ticks 5-50 µs late by the index of the loop's cycle they follow, mod 4
+    pacer = self.pacer
+    if ref is not None and pacer is not None:
+        fd = np.array(ticks.deadline_ns, dtype=np.int64)
+        fl = np.array(ticks.lateness_ns, dtype=np.int64) / 1000
+        inside = (fd >= seen["span"][0]) & (fd <= seen["span"][1])
+        after = ((fd[inside] - pacer.t0_ns) // pacer.period_ns) % 4
+        hit = (fl[inside] > 5) & (fl[inside] < 50)
+        out["floor_by4"] = np.bincount(after[hit], minlength=4).tolist()
+    # which cycle mod 4 the kernel's tick steps in, and how far after its deadline: the
+    # grid is measured here, after the run (it is fixed), for checkouts without the module
+    try:
+        from hil_bench.run.tick import measure
+        grid = measure()
+    except ImportError:
+        grid = "no hil_bench.run.tick"
+    if not isinstance(grid, str) and self.pacer is not None:
+        n = grid.period_ns // self.pacer.period_ns
+        for r in range(max(n, 1)):
+            x = (grid.end_ns - self.pacer.t0_ns - r * self.pacer.period_ns) % grid.period_ns
+            if x < self.pacer.period_ns:
+                out["tick_cycle"] = [r, round(x / 1000, 1)]
     # every cycle's and tick's lateness, for the p99 of all runs pooled
     out["raw_loop"] = [round(float(x), 2) for x in late]
     out["raw_floor"] = None if ref is None else [round(float(x), 2) for x in ref]
@@ -137,15 +163,24 @@ else:
 """
 
 
-def start_witness(rt: str) -> subprocess.Popen[str] | None:
-    """``cyclictest`` beside the run, at the scenario's policy and priority (None: absent)."""
+def start_witness(rt: str, where: str) -> subprocess.Popen[str] | None:
+    """``cyclictest`` beside the run, at the scenario's policy and priority, on a CPU that
+    is not the loop's (``where`` "pinned"), anywhere ("loose"); None: absent, or "off"."""
     exe = shutil.which("cyclictest")
-    if exe is None:
+    if exe is None or where == "off":
         return None
     sc = yaml.safe_load(SCENARIO.read_text())
     prio = sc["host"]["realtime"]["priority"] if rt != "off" else 0
     policy = ["--policy", sc["host"]["realtime"]["policy"]] if rt != "off" else []
     cmd = [exe, "-m", "-q", "-h", "30000", "-i", str(sc["period_us"]), "-p", str(prio), *policy]
+    if where == "pinned":
+        loop = sc["host"]["realtime"].get("loop_cpu")
+        cpus = sorted(os.sched_getaffinity(0))
+        loop = loop if loop is not None else cpus[-1]  # the runner's default: the last
+        others = [c for c in cpus if c != loop]
+        if not others:
+            return None  # one CPU: a witness there would be on the loop's
+        cmd += ["-a", str(others[0])]
     # -D: a cap only; the run's end stops it (SIGINT: it prints its histogram)
     cmd += ["-D", "600"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -188,7 +223,7 @@ def histogram_p99_max(text: str) -> tuple[float | None, float | None]:
 
 
 def one_run(
-    checkout: Path, placement: str, rt: str, duration_s: float, sets: list[str]
+    checkout: Path, placement: str, rt: str, duration_s: float, sets: list[str], witness: str
 ) -> dict[str, object]:
     scenario = str(checkout / SCENARIO.relative_to(ROOT))
     with tempfile.TemporaryDirectory() as out:
@@ -215,11 +250,11 @@ def one_run(
         if placement == "process":  # udp_multicast: never outside a private namespace
             cmd, env = isolated_argv(cmd), {**env, ENV_FLAG: "1"}
         # ``-c`` and ``-m`` put the working directory first on sys.path
-        witness = start_witness(rt)
+        beside = start_witness(rt, witness)
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, cwd=checkout, env=env)
         finally:
-            ct_p99, ct_max = stop_witness(witness)
+            ct_p99, ct_max = stop_witness(beside)
         reports = sorted(Path(out).glob("*/report.json"))
         if not reports:
             return {"placement": placement, "error": proc.stderr.strip()[-200:], "load": load}
@@ -246,6 +281,8 @@ def one_run(
         "late_floor": paired.get("floor"),
         "stale": paired.get("stale"),
         "by4": paired.get("by4"),
+        "floor_by4": paired.get("floor_by4"),
+        "tick_cycle": paired.get("tick_cycle"),
         "tick": tick,
         "rtt_p50": (t.get("round_trip_us") or {}).get("p50"),
         "loop_p50": (t.get("loop_us") or {}).get("p50"),
@@ -278,6 +315,12 @@ def main() -> int:
         metavar="KEY=VALUE",
         help="also run this checkout with this scenario value set (repeat for one arm of several)",
     )
+    ap.add_argument(
+        "--witness",
+        choices=["pinned", "loose", "off"],
+        default="off",
+        help="cyclictest beside each run: on another CPU than the loop's, anywhere, or none",
+    )
     args = ap.parse_args()
     places = [*PLACEMENTS, *WRITERS] if args.placement == "all" else [args.placement]
     checkouts: list[tuple[Path, str, list[str]]] = [(ROOT, ROOT.name, [])]
@@ -285,13 +328,17 @@ def main() -> int:
         checkouts.append((ROOT, f"{ROOT.name} {' '.join(args.arm)}", list(args.arm)))
     checkouts += [(c.resolve(), c.resolve().name, []) for c in args.checkout]
     late = "/".join(str(t) for t in THRESHOLDS_US)
-    print(f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}:\n")
+    print(
+        f"`{' '.join(sys.argv)}`, {args.duration:g} s per run, --rt {args.rt}, "
+        f"cyclictest {args.witness}:\n"
+    )
     heads = [
         "checkout", "emulator", "run", "load avg", "granted", "cycles", "p99 µs",
         "floor p99 µs", "p99 / floor", "max µs", "floor max µs", f"loop cycles > {late} µs",
         f"floor ticks > {late} µs", "stale cycles", "round trip p50 µs", "loop p50 µs",
         "cyclictest p99 / max µs", "missed", "aborted", "loop cycles 5–50 µs late, by cycle mod 4",
-        "tick step after deadline µs",
+        "floor ticks 5–50 µs late, by tick mod 4", "tick step after deadline µs",
+        "tick in cycle mod 4, µs after its deadline",
     ]  # fmt: skip
     print("| " + " | ".join(heads) + " |")
     print("|---" * len(heads) + "|")
@@ -299,7 +346,7 @@ def main() -> int:
     for place in places:
         for k in range(args.runs):
             for path, name, sets in checkouts:
-                r = one_run(path, place, args.rt, args.duration, sets)
+                r = one_run(path, place, args.rt, args.duration, sets, args.witness)
                 rows.setdefault((name, place), []).append(r)
                 _row(name, place, k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
@@ -369,7 +416,7 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
 def _row(name: str, place: str, k: int, r: dict[str, object]) -> None:
     head = f"| {name} | {place} | {k + 1} | {r['load']:.1f} |"
     if "error" in r:
-        print(f"{head} error: {r['error']} " + "|" * 17, flush=True)
+        print(f"{head} error: {r['error']} " + "|" * 19, flush=True)
         return
     ct = "–" if r["ct_p99"] is None else f"{r['ct_p99']:g} / {r['ct_max']:g}"
     print(
@@ -377,7 +424,8 @@ def _row(name: str, place: str, k: int, r: dict[str, object]) -> None:
         f"{r['floor_p99']} | {_ratio(r['p99'], r['floor_p99'])} | {r['max']} | "
         f"{r['floor_max']} | {_counts(r['late_loop'])} | {_counts(r['late_floor'])} | "
         f"{r['stale']} | {r['rtt_p50']} | {r['loop_p50']} | {ct} | {r['missed']} | "
-        f"{r['aborted'] or 'no'} | {_counts(r['by4'])} | {r['tick']} |",
+        f"{r['aborted'] or 'no'} | {_counts(r['by4'])} | {_counts(r['floor_by4'])} | "
+        f"{r['tick']} | {_counts(r['tick_cycle'])} |",
         flush=True,
     )
 

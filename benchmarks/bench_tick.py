@@ -34,6 +34,7 @@ def main() -> int:
     ap.add_argument("--spin-us", type=int, default=200)
     ap.add_argument("--priority", type=int, default=81, help="SCHED_FIFO priority; 0: normal")
     ap.add_argument("--fine-us", type=int, default=10, help="bin width near the tick's step")
+    ap.add_argument("--wide-us", type=int, default=50, help="bin width over the whole period")
     args = ap.parse_args()
     cpu = args.cpu if args.cpu is not None else sorted(os.sched_getaffinity(0))[-1]
     os.sched_setaffinity(0, {cpu})
@@ -83,6 +84,17 @@ def main() -> int:
         _row(f"{lo} … {lo + args.fine_us}", late_us[(rel_us >= lo) & (rel_us < lo + args.fine_us)])
     far = (rel_us < -200) | (rel_us >= 100)
     _row("elsewhere", late_us[far])
+    # every phase of the tick's period, coarser: another periodic disturbance shows too
+    width = args.wide_us
+    print(f"\nAll phases, {width} µs bins: deadline − tick step (µs): cycles 5–50 µs late / in bin")
+    phase_us = ((deadline - tick.end_ns) % tick.period_ns) / 1000
+    cells = []
+    for lo in range(0, tick.period_ns // 1000, width):
+        s = late_us[(phase_us >= lo) & (phase_us < lo + width)]
+        hits = int(np.sum((s > 5) & (s <= 50)))
+        cells.append(f"{lo:>5}:{hits:>3}/{s.size:<3}")
+    for i in range(0, len(cells), 8):
+        print("    " + " ".join(cells[i : i + 8]))
     return 0
 
 

@@ -3,8 +3,9 @@
 The tick's handler runs for tens of microseconds on the CPU it fires on. When it
 straddles a deadline, the loop woken for that deadline (or the floor) is late by
 the rest of it, however long its spin. On this VM (CONFIG_HZ=250, a nested
-guest) deadlines 10-50 µs before a tick's end were 13-32 µs late (median),
-against under 1 µs at every other phase of the tick (``benchmarks/bench_tick.py``).
+guest) 69-97 % of the deadlines 0-30 µs after the tick's step were 5-50 µs late
+(median 9-29 µs), against 0.5 % at every other phase of the tick (40000 cycles of
+``python benchmarks/bench_tick.py``, which sweeps a deadline over the tick's period).
 The tick's period is fixed (the resolution of ``CLOCK_MONOTONIC_COARSE``) and so
 is its phase: every CPU ticks on one grid, unless the kernel boots with
 ``skew_tick=1``. So a 1 kHz loop whose deadlines fall at that phase has every
@@ -31,10 +32,10 @@ from pathlib import Path
 _COARSE = getattr(time, "CLOCK_MONOTONIC_COARSE", 6)
 
 #: Samples of the tick's step. A step is seen as it is made when another CPU updates
-#: the time, and only after its own handler when this CPU does (10-60 µs later, measured
-#: with ``benchmarks/bench_tick.py``), and, rarely, at another moment (a CPU leaving
-#: idle updates the time too): the earliest step that half the samples follow within
-#: ``STEADY_NS`` is the tick's.
+#: the time, and only after its own handler when this CPU does (tens of µs later: the
+#: samples' spread, which ``benchmarks/bench_tick.py`` prints, was 52 µs), and, rarely,
+#: at another moment (a CPU leaving idle can update the time too): the earliest step
+#: that half the samples follow within ``STEADY_NS`` is the tick's.
 SAMPLES = 6
 STEADY_NS = 80_000
 #: Candidate shifts per period (5 µs apart at 1 kHz).
@@ -42,11 +43,12 @@ STEPS = 200
 #: More distinct tick phases than this within a period (a tick period that is not a
 #: multiple of the loop's, e.g. CONFIG_HZ=300) leave no phase to keep clear.
 MAX_PHASES = 8
-#: Where the tick's step is harmful, relative to the loop's deadline: deadlines from 20 µs
-#: before it to 50 µs after it were late (the handler straddles them), and the cycle's own
-#: work follows its deadline (a real-time cycle's loop_us here: 40-90 µs). The floor does
-#: little after its deadline.
-LOOP_WINDOW_NS = (-60_000, 150_000)
+#: Where the tick's step is harmful, relative to the loop's deadline: deadlines up to 40 µs
+#: after it were late (the handler straddles them; a step seen late, after this CPU's own
+#: handler, moves that by its length), and the cycle's own work follows the deadline (a
+#: real-time cycle's loop_us p50 was 84-167 µs here, ``benchmarks/bench_realtime.py``).
+#: The floor does little after its deadline.
+LOOP_WINDOW_NS = (-60_000, 200_000)
 FLOOR_WINDOW_NS = (-60_000, 80_000)
 
 

@@ -105,7 +105,7 @@ def test_the_tick_lands_in_the_middle_of_the_widest_free_span(end_ns: int):
     assert isinstance(placed, Placement) and 0 <= placed.shift_ns < CYCLE_NS
     (after,) = placed.after_deadline_ns
     assert after == (end_ns - t0 - placed.shift_ns) % CYCLE_NS  # what the loop will see
-    # the free spans are (150, 540) µs and (680, 940) µs: the wider one's middle
+    # the free spans: from the loop's span to the floor's (the wider) and on to the next cycle
     free_lo, free_hi = LOOP_WINDOW_NS[1], 600_000 + FLOOR_WINDOW_NS[0]
     assert abs(after - (free_lo + free_hi) // 2) <= CYCLE_NS // 200
     assert placed.clearance_ns == pytest.approx(_clearance(after, spans), abs=1000)
