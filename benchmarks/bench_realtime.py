@@ -134,7 +134,7 @@ def counted(self):
     if not isinstance(grid, str) and self.pacer is not None:
         n = grid.period_ns // self.pacer.period_ns
         for r in range(max(n, 1)):
-            x = (grid.end_ns - self.pacer.t0_ns - r * self.pacer.period_ns) % grid.period_ns
+            x = (grid.start_ns - self.pacer.t0_ns - r * self.pacer.period_ns) % grid.period_ns
             if x < self.pacer.period_ns:
                 out["tick_cycle"] = [r, round(x / 1000, 1)]
     # every cycle's and tick's lateness, for the p99 of all runs pooled

@@ -7,7 +7,7 @@ A sleep-then-spin loop on the bench's own clock (``MonotonicClock``: the loop's 
 the floor's) runs at a period a little longer than 1 ms (1003 µs), so that its
 deadlines sweep every phase of the tick (``hil_bench.run.tick.measure`` gives the
 tick's grid, measured before and after). Each deadline's lateness is binned by
-where it falls relative to the tick's step: a bin far above the others is the
+where it falls relative to the tick's start: a bin far above the others is the
 phase ``hil_bench.run.tick`` keeps the loop's deadlines away from. Lateness here is
 what the loop's ``lateness_us`` is: the wake-up after the deadline, once spun to.
 Prints a Markdown table; a benchmark, not a test: nothing here asserts.
@@ -33,7 +33,7 @@ def main() -> int:
     ap.add_argument("--cycles", type=int, default=16000)
     ap.add_argument("--spin-us", type=int, default=200)
     ap.add_argument("--priority", type=int, default=81, help="SCHED_FIFO priority; 0: normal")
-    ap.add_argument("--fine-us", type=int, default=10, help="bin width near the tick's step")
+    ap.add_argument("--fine-us", type=int, default=10, help="bin width near the tick's start")
     ap.add_argument("--wide-us", type=int, default=50, help="bin width over the whole period")
     args = ap.parse_args()
     cpu = args.cpu if args.cpu is not None else sorted(os.sched_getaffinity(0))[-1]
@@ -63,19 +63,21 @@ def main() -> int:
     after = measure()
     late_us = (woke - deadline) / 1000
     tick: TickGrid = before
-    moved = None if isinstance(after, str) else _circ(after.end_ns - tick.end_ns, tick.period_ns)
+    moved = (
+        None if isinstance(after, str) else _circ(after.start_ns - tick.start_ns, tick.period_ns)
+    )
     drift = "?" if moved is None else f"{moved / 1000:+.1f}"
     print(
         f"CPU {cpu}, {policy}, period {args.period_us} µs, spin {args.spin_us} µs, "
-        f"{args.cycles} cycles; tick every {tick.period_ns / 1000:g} µs, its step's phase "
-        f"moved {drift} µs over the run (steps seen {tick.spread_ns / 1000:.0f} µs apart)"
+        f"{args.cycles} cycles; tick every {tick.period_ns / 1000:g} µs, its phase "
+        f"moved {drift} µs over the run (samples {tick.spread_ns / 1000:.0f} µs apart)"
     )
-    # where each deadline falls after the tick's step, in (-period/2, period/2]
-    rel_us = np.array([_circ(int(d - tick.end_ns), tick.period_ns) for d in deadline]) / 1000
+    # where each deadline falls after the tick's start, in (-period/2, period/2]
+    rel_us = np.array([_circ(int(d - tick.start_ns), tick.period_ns) for d in deadline]) / 1000
     p50, p99 = np.percentile(late_us, 50), np.percentile(late_us, 99)
     print(f"\noverall: p50 {p50:.1f} µs, p99 {p99:.1f} µs\n")
     print(
-        "| deadline − tick step (µs) | cycles | 5–50 µs late | > 50 µs late | median (µs) "
+        "| deadline − tick start (µs) | cycles | 5–50 µs late | > 50 µs late | median (µs) "
         "| p90 (µs) |"
     )
     print("|---|---|---|---|---|---|")
@@ -83,11 +85,11 @@ def main() -> int:
     for lo in edges:
         _row(f"{lo} … {lo + args.fine_us}", late_us[(rel_us >= lo) & (rel_us < lo + args.fine_us)])
     far = (rel_us < -200) | (rel_us >= 100)
-    _row("elsewhere", late_us[far])
+    _row("elsewhere (outside -200 … 100)", late_us[far])
     # every phase of the tick's period, coarser: another periodic disturbance shows too
     width = args.wide_us
-    print(f"\nAll phases, {width} µs bins: deadline − tick step (µs): cycles 5–50 µs late / in bin")
-    phase_us = ((deadline - tick.end_ns) % tick.period_ns) / 1000
+    print(f"\nAll phases, {width} µs bins: deadline − tick start (µs): 5–50 µs late / cycles")
+    phase_us = ((deadline - tick.start_ns) % tick.period_ns) / 1000
     cells = []
     for lo in range(0, tick.period_ns // 1000, width):
         s = late_us[(phase_us >= lo) & (phase_us < lo + width)]

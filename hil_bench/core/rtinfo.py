@@ -28,8 +28,9 @@ class RealtimeInfo:
     demoted: bool = False  # SIGXCPU: the loop ran without blocking past the limit
     companions: int = 0  # threads given the same policy (the in-process emulator's DSP)
     refused: list[str] = field(default_factory=list)
-    # the kernel's scheduler tick (``hil_bench.run.tick``): its period, where its ends fall
-    # after the loop's deadlines once placed, how far the first deadline moved for it
+    # the kernel's scheduler tick (``hil_bench.run.tick``): its period, where it falls after
+    # the loop's deadlines once placed, how far the first deadline moved for it (negative:
+    # earlier) from a period after ENABLE
     tick_period_us: float | None = None
     tick_after_deadline_us: list[float] | None = None
     tick_shift_us: float | None = None

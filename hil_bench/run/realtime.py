@@ -107,8 +107,7 @@ class OsApi(Protocol):
         ...
 
     def tick_grid(self) -> TickGrid | str:
-        """The kernel tick's grid as the calling thread's CPU sees it, or why there is none
-        (``hil_bench.run.tick``)."""
+        """The kernel tick's grid, or why there is none (``hil_bench.run.tick``)."""
         ...
 
 

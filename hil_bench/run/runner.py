@@ -95,7 +95,7 @@ from hil_bench.run.supervisor import (
     StopKind,
     Supervisor,
 )
-from hil_bench.run.tick import TickGrid, clear_shift, keep_clear_ns
+from hil_bench.run.tick import TickGrid, clear_shift, first_deadline, keep_clear_ns
 from hil_bench.scenario.schema import Scenario, reference_arrays
 
 #: Signals that stop a run safely (DISABLE, report kept); the CLI exits 128 + n.
@@ -206,7 +206,7 @@ class Runner:
         self._stalled: list[bool] = []
         self.rt = self._rt_settings()
         self.rt_granted = Granted(self.rt.request)
-        self._tick: TickGrid | None = None  # the kernel tick's grid, measured before ENABLE
+        self._tick: TickGrid | str | None = None  # the kernel tick's grid, or why none
         fifo = self.rt.request != "off"
         self.floor = ConcurrentFloor(  # real time: started with the run, judged beside it
             period_us=scenario.period_us,
@@ -420,41 +420,41 @@ class Runner:
                 companions=[tid] if tid is not None else [],
             ) as granted:
                 self.rt_granted = granted
-                self._tick = self._measure_tick()
                 yield
         except RealtimeError as exc:
             raise SetupError(f"{exc} (--rt=require)") from None
 
-    def _measure_tick(self) -> TickGrid | None:
-        """The kernel tick's grid, on the loop's CPU under its policy and before ENABLE (a
-        spin of about four tick periods); None: the loop is not placed clear of it."""
-        if self.rt.request == "off":
-            return None
-        if not self.rt.tick_clearance:
-            self.rt_granted.tick_note = "host.realtime.tick_clearance is false"
-            return None
-        found = (self.opt.realtime_os or LinuxOs()).tick_grid()
-        if isinstance(found, str):
-            self.rt_granted.tick_note = found
-            return None
-        self.rt_granted.tick_period_us = found.period_ns / 1000
-        return found
+    def _measure_tick(self) -> None:
+        """The kernel tick's grid, at the start of a real-time run: before the floor runs
+        (its spin, one priority above, would hide the tick's steps) and at normal priority
+        (about six tick periods of spinning, which under SCHED_FIFO would count against
+        ``rttime_limit_ms`` and starve a DSP thread below it)."""
+        if self.rt.request != "off" and self.rt.tick_clearance:
+            self._tick = (self.opt.realtime_os or LinuxOs()).tick_grid()
 
-    def _first_deadline(self, t0_ns: int) -> int:
-        """``t0_ns``, or moved by less than a period so that the tick's ends keep clear of
-        the loop's deadlines and the floor's (``hil_bench.run.tick``)."""
-        if self._tick is None:
-            return t0_ns
+    def _first_deadline(self, enabled_ns: int) -> int:
+        """The loop's first deadline: a period after ENABLE, or placed clear of the tick
+        (``hil_bench.run.tick.first_deadline``: at most ``FIRST_LEAD_NS`` later than that)."""
+        base = enabled_ns + self.period_ns
+        g, tick = self.rt_granted, self._tick
+        if self.rt.request == "off":
+            return base
+        if not self.rt.tick_clearance:
+            g.tick_note = "host.realtime.tick_clearance is false"
+            return base
+        if not isinstance(tick, TickGrid):
+            g.tick_note = tick or "the tick was not measured"
+            return base
+        g.tick_period_us = tick.period_ns / 1000
         spans = keep_clear_ns(self.period_ns, self.floor.offset_ns)
-        placed = clear_shift(t0_ns, self.period_ns, self._tick, spans)
+        placed = clear_shift(base, self.period_ns, tick, spans)
         if isinstance(placed, str):
-            self.rt_granted.tick_note = placed
-            return t0_ns
-        self.rt_granted.tick_shift_us = round(placed.shift_ns / 1000, 1)
-        self.rt_granted.tick_after_deadline_us = [
-            round(x / 1000, 1) for x in placed.after_deadline_ns
-        ]
-        return t0_ns + placed.shift_ns
+            g.tick_note = placed
+            return base
+        t0 = first_deadline(base, placed.shift_ns, self.period_ns, self.clock.now_ns())
+        g.tick_shift_us = round((t0 - base) / 1000, 1)
+        g.tick_after_deadline_us = [round(x / 1000, 1) for x in placed.after_deadline_ns]
+        return t0
 
     def _adopt_child(self, peer: Peer) -> None:
         """A ``--emulator process`` child gets the loop's policy only now that its DSP has
@@ -523,6 +523,7 @@ class Runner:
             try:
                 try:
                     own_trace = self._start_trace(run_dir)
+                    self._measure_tick()  # before the floor, whose spin would hide it
                     self._start_floor()  # its start-up overlaps the bench's own
                     self._prepare()  # before the peer runs, and long before ENABLE
                     self.interrupt.check()  # a signal before the bus opens: nothing opened
@@ -536,7 +537,7 @@ class Runner:
                         assert self.loop is not None
                         self.pacer = Pacer(
                             self.clock, self.period_ns,
-                            self._first_deadline(enabled_ns + self.period_ns),
+                            self._first_deadline(enabled_ns),
                             realtime=not self.lockstep,
                         )  # fmt: skip
                         self.inj.arm(self.pacer.t0_ns)  # time zero of the faults; plausibility

@@ -13,11 +13,13 @@ fourth cycle late for the whole run, one a little away has none, and a floor
 600 µs away sees the other phase: the loop's p99 against the floor's was a matter
 of where ENABLE happened to land (0.36 in one round, 5.6 in another, the same code).
 
-A real-time run therefore measures the tick before ENABLE (``measure``: the coarse
-clock steps when the tick's handler updates the time, and a spin sees when), and
-moves the loop's first deadline by less than a period (``clear_shift``) so that
-tick ends fall as far as they can from the loop's deadlines and the cycle's work
-after them, and from the floor's deadlines. The report gives where the tick ended
+A real-time run therefore measures the tick at its start, before the floor runs
+(``measure``: the coarse clock steps when a tick updates the time, and a spin sees
+when), and puts the loop's first deadline at the phase (``clear_shift``,
+``first_deadline``) where the tick falls as far as it can from the loop's deadlines and
+the cycle's work after them, and from the floor's deadlines; never more than
+``FIRST_LEAD_NS`` later than a period after ENABLE, since the DSP's watchdog runs from
+ENABLE. The report gives where the tick ended
 up (``host.realtime.tick_*``); ``host.realtime.tick_clearance: false`` turns it off.
 """
 
@@ -31,35 +33,40 @@ from pathlib import Path
 
 _COARSE = getattr(time, "CLOCK_MONOTONIC_COARSE", 6)
 
-#: Samples of the tick's step. A step is seen as it is made when another CPU updates
-#: the time, and only after its own handler when this CPU does (tens of µs later: the
-#: samples' spread, which ``benchmarks/bench_tick.py`` prints, was 52 µs), and, rarely,
-#: at another moment (a CPU leaving idle can update the time too): the earliest step
-#: that half the samples follow within ``STEADY_NS`` is the tick's.
+#: Samples of the tick. The spin sees the coarse clock step at once when another CPU
+#: updates the time, and after a gap, the tick's own handler, when this CPU does: the
+#: sample is the last poll before the step, the tick's start either way. A longer gap
+#: (a higher-priority spin, a stall of the host) hides when it came: that sample is
+#: dropped. Up to ``TRIES`` steps are watched for ``SAMPLES`` kept ones.
 SAMPLES = 6
+TRIES = 12
+HANDLER_NS = 100_000  # a longer gap before a step is not the tick's handler
+#: The kept samples' phases: the earliest that half of them follow within this is the
+#: tick's (a CPU leaving idle can step the clock at another moment, rarely).
 STEADY_NS = 80_000
 #: Candidate shifts per period (5 µs apart at 1 kHz).
 STEPS = 200
+#: The first deadline is at least this far ahead when it is placed: a sleep, then the spin.
+FIRST_LEAD_NS = 300_000
 #: More distinct tick phases than this within a period (a tick period that is not a
 #: multiple of the loop's, e.g. CONFIG_HZ=300) leave no phase to keep clear.
 MAX_PHASES = 8
-#: Where the tick's step is harmful, relative to the loop's deadline: deadlines up to 40 µs
-#: after it were late (the handler straddles them; a step seen late, after this CPU's own
-#: handler, moves that by its length), and the cycle's own work follows the deadline (a
-#: real-time cycle's loop_us p50 was 84-167 µs here, ``benchmarks/bench_realtime.py``).
-#: The floor does little after its deadline.
+#: Where the tick is harmful, relative to the loop's deadline: deadlines up to 40-50 µs
+#: after its start were late (the handler straddles them), and the cycle's own work
+#: follows the deadline (a real-time cycle's loop_us p50 was 84-167 µs here,
+#: ``benchmarks/bench_realtime.py``). The floor does little after its deadline.
 LOOP_WINDOW_NS = (-60_000, 200_000)
 FLOOR_WINDOW_NS = (-60_000, 80_000)
 
 
 @dataclass(frozen=True)
 class TickGrid:
-    """The kernel tick as the loop's CPU sees it: ``end_ns`` + k * ``period_ns`` are the
-    CLOCK_MONOTONIC times at which the tick steps the coarse clock."""
+    """The kernel tick: ``start_ns`` + k * ``period_ns`` are the CLOCK_MONOTONIC times at
+    which a tick begins (every CPU ticks on this one grid, unless ``skew_tick=1``)."""
 
     period_ns: int
-    end_ns: int
-    spread_ns: int  # of the samples that follow it within STEADY_NS
+    start_ns: int
+    spread_ns: int  # of the kept samples that follow it within STEADY_NS
 
 
 def tick_period_ns() -> int | None:
@@ -78,35 +85,55 @@ def measure(
     period_ns: int | None = None,
     cmdline: str | None = None,
     samples: int = SAMPLES,
+    tries: int = TRIES,
 ) -> TickGrid | str:
-    """The tick's grid, seen by spinning on the coarse clock ``samples`` times (about
-    that many tick periods); or why there is none, in words for the report."""
+    """The tick's grid, seen by spinning on the coarse clock for ``samples`` of its steps
+    (about that many tick periods); or why there is none, in words for the report."""
     period = period_ns if period_ns is not None else tick_period_ns()
     if period is None or not 50_000 <= period <= 100_000_000:
         return "no scheduler tick period (CLOCK_MONOTONIC_COARSE has no jiffy resolution)"
     line = cmdline if cmdline is not None else _cmdline()
     if "skew_tick=1" in line.split():
         return "the kernel skews each CPU's tick (skew_tick=1): no one phase to keep clear of"
-    ends: list[int] = []
-    for _ in range(samples):
+    starts: list[int] = []
+    for _ in range(tries):
         before = coarse_ns()
-        give_up = now_ns() + 3 * period
+        polled = now_ns()
+        give_up = polled + 3 * period
         while True:
             t = now_ns()
             if coarse_ns() != before:
-                ends.append(t)
+                if t - polled <= HANDLER_NS:
+                    starts.append(polled)
                 break
             if t > give_up:
                 return "the coarse clock did not step within 3 tick periods (a tickless CPU)"
-    base = ends[0]
-    offsets = sorted((t - base + period // 2) % period - period // 2 for t in ends)
-    need = (len(offsets) + 1) // 2
-    for first in offsets:
-        near = [x for x in offsets if first <= x <= first + STEADY_NS]
-        if len(near) >= need:
-            return TickGrid(period, base + first, near[-1] - first)
-    spread = (offsets[-1] - offsets[0]) / 1000
-    return f"the tick's phase was unsteady (steps {spread:.0f} µs apart: a stalling machine)"
+            polled = t
+        if len(starts) >= samples:
+            break
+    if len(starts) < (samples + 1) // 2:
+        dropped = tries - len(starts)
+        return f"the tick could not be seen: {dropped} of {tries} steps came in a preemption"
+    return _grid(starts, period)
+
+
+def _grid(starts: list[int], period: int) -> TickGrid | str:
+    """The earliest of ``starts`` (mod ``period``) that half of them follow within
+    ``STEADY_NS``; the circle has no first sample, so each one is tried."""
+    need = (len(starts) + 1) // 2
+    best: tuple[int, int, int] | None = None  # (followers, -lead-in, index)
+    for i, a in enumerate(starts):
+        after = [(b - a) % period for b in starts]
+        near = [x for x in after if x <= STEADY_NS]
+        lead_in = sum(1 for x in after if period - STEADY_NS <= x < period)
+        key = (len(near), -lead_in, i)
+        if len(near) >= need and (best is None or key[:2] > best[:2]):
+            best = key
+    if best is None:
+        return "the tick's phase was unsteady (its steps scattered: a stalling machine)"
+    a = starts[best[2]]
+    spread = max(x for x in ((b - a) % period for b in starts) if x <= STEADY_NS)
+    return TickGrid(period, a, spread)
 
 
 def _cmdline() -> str:
@@ -147,7 +174,9 @@ def clear_shift(
             f"a tick every {grid.period_ns / 1000:g} µs ends at {phases} phases of the "
             f"{period_ns / 1000:g} µs cycle: none is clear of it"
         )
-    ends = [(grid.end_ns + j * grid.period_ns - t0_ns) % period_ns for j in range(phases)]
+    if any(hi - lo >= period_ns for lo, hi in spans):
+        return f"the spans to keep clear cover the whole {period_ns / 1000:g} µs cycle"
+    ends = [(grid.start_ns + j * grid.period_ns - t0_ns) % period_ns for j in range(phases)]
     step = max(period_ns // STEPS, 1)
     best: Placement | None = None
     for shift in range(0, period_ns, step):
@@ -159,6 +188,15 @@ def clear_shift(
     return best
 
 
+def first_deadline(base_ns: int, shift_ns: int, period_ns: int, now_ns: int) -> int:
+    """The first deadline at the placed phase (``base_ns`` + ``shift_ns``, mod the period),
+    the earliest one at least ``FIRST_LEAD_NS`` after ``now_ns``: less than a period and
+    ``FIRST_LEAD_NS`` after now, so never more than ``FIRST_LEAD_NS`` (and the time since
+    ENABLE) later than ``base_ns``, a period after ENABLE, however long the period."""
+    earliest = now_ns + FIRST_LEAD_NS
+    return earliest + (base_ns + shift_ns - earliest) % period_ns
+
+
 def _distance(x: int, span: tuple[int, int], period_ns: int) -> int:
     """How far ``x`` is from ``span`` on a circle of ``period_ns`` (0 inside it)."""
     lo, hi = span[0] % period_ns, span[1] % period_ns
@@ -166,4 +204,12 @@ def _distance(x: int, span: tuple[int, int], period_ns: int) -> int:
     return 0 if inside else min((lo - x) % period_ns, (x - hi) % period_ns)
 
 
-__all__ = ["Placement", "TickGrid", "clear_shift", "keep_clear_ns", "measure", "tick_period_ns"]
+__all__ = [
+    "Placement",
+    "TickGrid",
+    "clear_shift",
+    "first_deadline",
+    "keep_clear_ns",
+    "measure",
+    "tick_period_ns",
+]

@@ -295,7 +295,7 @@ def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where()
     figure is where they really fall after the pacer's deadlines."""
     period = 1_000_000
     fake = FakeOs()
-    fake.tick = TickGrid(period_ns=4_000_000, end_ns=123_456_789, spread_ns=0)
+    fake.tick = TickGrid(period_ns=4_000_000, start_ns=123_456_789, spread_ns=0)
     opts = RunOptions(
         recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
         rt="try", realtime_os=fake,
@@ -304,7 +304,7 @@ def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where()
     rep = runner.run().report
     g = rep.host.realtime
     assert runner.pacer is not None and "tick_grid" in fake.calls
-    after_us = ((fake.tick.end_ns - runner.pacer.t0_ns) % period) / 1000
+    after_us = ((fake.tick.start_ns - runner.pacer.t0_ns) % period) / 1000
     assert g.tick_after_deadline_us == [pytest.approx(after_us, abs=0.1)]
     assert g.tick_period_us == 4000 and g.tick_note is None
     assert g.tick_shift_us is not None and 0 <= g.tick_shift_us < 1000
@@ -314,7 +314,7 @@ def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where()
 
 def test_no_tick_or_tick_clearance_off_leaves_the_deadline_and_says_why():
     fake = FakeOs()
-    fake.tick = TickGrid(period_ns=4_000_000, end_ns=0, spread_ns=0)
+    fake.tick = TickGrid(period_ns=4_000_000, start_ns=0, spread_ns=0)
     opts = RunOptions(
         recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
         rt="try", realtime_os=fake,
