@@ -37,12 +37,10 @@ not the loop's) or ``loose`` (anywhere, as one would run it by hand), ``cyclicte
 run's period (``-m -p 80 -i 1000 -q -h 30000``), and its p99 and max from the
 histogram go into the same row: when the bench and the floor are late while
 cyclictest was too, the machine was stalling. Off by default because it perturbs
-what it witnesses: beside a bare 1 kHz sleep loop on the loop's CPU, a loose
-cyclictest made every second cycle of that loop 5-50 µs late in 4 of 21 runs of 8 s
-(p99 17-23 µs, where the machine was not stalling), in none of 9 runs without it, and
-pinned to the other CPU in 1 of 12, weaker (p99 4.7 µs; a one-off probe, 07:32-07:38
-UTC). The floor tells a stall from the bench's own lateness without it (both late, or
-only the loop).
+what it witnesses: beside a bare 1 kHz sleep loop on the loop's CPU (a one-off probe),
+a loose cyclictest at the loop's priority made every second cycle of that loop 5-50 µs
+late in some runs, and in none without it; pinned to the other CPU, less. The floor
+tells a stall from the bench's own lateness without it (both late, or only the loop).
 Prints a Markdown table; a benchmark, not a test: nothing here asserts.
 """
 
