@@ -3,8 +3,8 @@
 The tick's handler runs for tens of microseconds on the CPU it fires on. When it
 straddles a deadline, the loop woken for that deadline (or the floor) is late by
 the rest of it, however long its spin. On this VM (CONFIG_HZ=250, a nested
-guest) 69-97 % of the deadlines 0-30 µs after the tick's step were 5-50 µs late
-(median 9-29 µs), against 0.5 % at every other phase of the tick (40000 cycles of
+guest) 73-96 % of the deadlines 0-30 µs after the tick's start were 5-50 µs late
+(median 12-30 µs), against 0.7 % at every other phase of the tick (40000 cycles of
 ``python benchmarks/bench_tick.py``, which sweeps a deadline over the tick's period).
 The tick's period is fixed (the resolution of ``CLOCK_MONOTONIC_COARSE``) and so
 is its phase: every CPU ticks on one grid, unless the kernel boots with
