@@ -289,25 +289,28 @@ def test_runner_records_what_was_granted_and_gives_the_dsp_thread_the_policy():
     assert all(v == (OTHER, 0) for v in fake.sched.values())  # all restored
 
 
-def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where():
-    """The first deadline moves so that the tick's steps fall in the middle of the span
-    the loop leaves free (no floor here: the loop's own span only), and the report's
-    figure is where they really fall after the pacer's deadlines."""
-    period = 1_000_000
-    fake = FakeOs()
-    fake.tick = TickGrid(period_ns=4_000_000, start_ns=123_456_789, spread_ns=0)
-    opts = RunOptions(
+def _short_realtime(fake: FakeOs) -> RunOptions:
+    return RunOptions(
         recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
         rt="try", realtime_os=fake,
     )  # fmt: skip
-    runner = Runner(_realtime_scenario(), opts)
+
+
+def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where():
+    """The first deadline moves so that the tick falls in the middle of the span the loop
+    leaves free (no floor here: the loop's own span only), and the report's figure is
+    where it really falls after the pacer's deadlines."""
+    period = 1_000_000
+    fake = FakeOs()
+    fake.tick = TickGrid(period_ns=4_000_000, start_ns=123_456_789, spread_ns=0)
+    runner = Runner(_realtime_scenario(), _short_realtime(fake))
     rep = runner.run().report
     g = rep.host.realtime
     assert runner.pacer is not None and "tick_grid" in fake.calls
     after_us = ((fake.tick.start_ns - runner.pacer.t0_ns) % period) / 1000
     assert g.tick_after_deadline_us == [pytest.approx(after_us, abs=0.1)]
     assert g.tick_period_us == 4000 and g.tick_note is None
-    assert g.tick_shift_us is not None and 0 <= g.tick_shift_us < 1000
+    assert g.tick_shift_us is not None and g.tick_shift_us > -1000  # the bound: test_tick
     lo, hi = LOOP_WINDOW_NS[1] / 1000, period / 1000 + LOOP_WINDOW_NS[0] / 1000
     assert abs(after_us - (lo + hi) / 2) <= 5.0  # the middle of the free span, ±1 step
 
@@ -315,10 +318,7 @@ def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where()
 def test_no_tick_or_tick_clearance_off_leaves_the_deadline_and_says_why():
     fake = FakeOs()
     fake.tick = TickGrid(period_ns=4_000_000, start_ns=0, spread_ns=0)
-    opts = RunOptions(
-        recording=False, handle_sigint=False, duration_s=0.05, measure_floor=False,
-        rt="try", realtime_os=fake,
-    )  # fmt: skip
+    opts = _short_realtime(fake)
     g = run_scenario(_realtime_scenario("host.realtime.tick_clearance=false"), opts).report
     rt = g.host.realtime
     assert "tick_grid" not in fake.calls  # not even measured
