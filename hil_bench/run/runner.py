@@ -75,7 +75,6 @@ from hil_bench.run.peer import (
 )
 from hil_bench.run.realtime import (
     Granted,
-    LinuxOs,
     OsApi,
     RealtimeError,
     RtRequest,
@@ -84,6 +83,7 @@ from hil_bench.run.realtime import (
     child_sched,
     emulator_cpu,
     loop_cpu,
+    measure_tick,
     realtime_loop,
 )
 from hil_bench.run.session import Session, SetupError, shut_down
@@ -426,11 +426,11 @@ class Runner:
 
     def _measure_tick(self) -> None:
         """The kernel tick's grid, at the start of a real-time run: before the floor runs
-        (its spin, one priority above, would hide the tick's steps) and at normal priority
-        (about six tick periods of spinning, which under SCHED_FIFO would count against
-        ``rttime_limit_ms`` and starve a DSP thread below it)."""
+        (its spin, one priority above, would hide the tick's steps) and before the loop's
+        policy and its RLIMIT_RTTIME are applied (``measure_tick``: about six tick
+        periods of spinning, under the policy only for that)."""
         if self.rt.request != "off" and self.rt.tick_clearance:
-            self._tick = (self.opt.realtime_os or LinuxOs()).tick_grid()
+            self._tick = measure_tick(self.rt, self.opt.realtime_os)
 
     def _first_deadline(self, enabled_ns: int) -> int:
         """The loop's first deadline: a period after ENABLE, or placed clear of the tick

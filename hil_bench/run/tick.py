@@ -13,9 +13,10 @@ fourth cycle late for the whole run, one a little away has none, and a floor
 600 µs away sees the other phase: the loop's p99 against the floor's was a matter
 of where ENABLE happened to land (0.36 in one round, 5.6 in another, the same code).
 
-A real-time run therefore measures the tick at its start, before the floor runs
-(``measure``: the coarse clock steps when a tick updates the time, and a spin sees
-when), and puts the loop's first deadline at the phase (``clear_shift``,
+A real-time run therefore measures the tick at its start, before the floor runs and
+under the loop's policy for that spin only (``measure``, through
+``hil_bench.run.realtime.measure_tick``: the coarse clock steps when a tick updates
+the time, and a spin sees when), and puts the loop's first deadline at the phase (``clear_shift``,
 ``first_deadline``) where the tick falls as far as it can from the loop's deadlines and
 the cycle's work after them, and from the floor's deadlines; never more than
 ``FIRST_LEAD_NS`` later than a period after ENABLE, since the DSP's watchdog runs from

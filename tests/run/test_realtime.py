@@ -29,6 +29,7 @@ from hil_bench.run.realtime import (
     adopt,
     child_sched,
     emulator_cpu,
+    measure_tick,
     plan_cpus,
     realtime_loop,
 )
@@ -108,6 +109,7 @@ class FakeOs:
 
     def tick_grid(self) -> TickGrid | str:
         self.calls.append("tick_grid")
+        self.tick_sched = self.sched[0]  # the policy the measurement ran under
         return self.tick
 
 
@@ -287,6 +289,17 @@ def test_runner_records_what_was_granted_and_gives_the_dsp_thread_the_policy():
     assert g.companions == 1  # the in-process emulator's DSP thread
     assert [e.kind for e in rep.events].count("realtime") == 1
     assert all(v == (OTHER, 0) for v in fake.sched.values())  # all restored
+
+
+def test_the_tick_is_measured_under_the_loops_policy_and_normal_priority_after():
+    """At normal priority the writers' start-up beside the spin hid the tick's steps."""
+    fake = FakeOs()
+    fake.tick = TickGrid(period_ns=4_000_000, start_ns=0, spread_ns=0)
+    assert measure_tick(TRY, fake) is fake.tick
+    assert fake.tick_sched == (FIFO, TRY.priority) and fake.sched[0] == (OTHER, 0)
+    refused = FakeOs(refuse={"set_scheduler"})
+    assert measure_tick(TRY, refused) == "no tick (a fake OS)"  # measured all the same
+    assert refused.tick_sched == (OTHER, 0)
 
 
 def _short_realtime(fake: FakeOs) -> RunOptions:
