@@ -384,6 +384,9 @@ def summary(report: Report, run_dir: Path | None = None) -> str:
         if t.loop_realtime_factor:
             timing += f" (the loop alone {t.loop_realtime_factor}x)"
     lines.append(timing)
+    rt_line = realtime_line(report.host.realtime)
+    if rt_line is not None:
+        lines.append(rt_line)
     f = report.frames
     lines.append(
         f"  frames: sent {f.sent}, received {f.received}, rejected {f.rejected}, "
@@ -396,6 +399,25 @@ def summary(report: Report, run_dir: Path | None = None) -> str:
         if report.recording:
             lines.append(f"  recording: {run_dir / report.recording}")
     return "\n".join(lines)
+
+
+def realtime_line(rt: RealtimeInfo) -> str | None:
+    """What the OS granted a real-time loop and where the kernel's tick fell, in one line;
+    None when nothing was asked (the report's ``host.realtime`` has it all)."""
+    if rt.request == "off":
+        return None
+    if rt.policy is None:
+        granted = "normal priority (the policy was refused)"
+    else:
+        cpus = ",".join(str(c) for c in rt.loop_cpus or [])
+        granted = f"{rt.policy} {rt.priority}" + (f" on CPU {cpus}" if cpus else "")
+        granted += ", DEMOTED (SIGXCPU)" if rt.demoted else ""
+    if rt.tick_after_deadline_us:
+        at = ", ".join(f"{x:g}" for x in rt.tick_after_deadline_us)
+        tick = f"the kernel's tick {at} us after each deadline"
+    else:
+        tick = f"the kernel's tick not placed: {rt.tick_note or 'the loop did not start'}"
+    return f"  real time: {granted}; {tick}"
 
 
 def junit_xml(

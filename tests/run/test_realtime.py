@@ -328,6 +328,28 @@ def test_the_loop_is_placed_clear_of_the_kernel_tick_and_the_report_says_where()
     assert abs(after_us - (lo + hi) / 2) <= 5.0  # the middle of the free span, ±1 step
 
 
+def test_the_terminal_summary_says_what_was_granted_and_where_the_tick_fell():
+    from hil_bench.output.report import summary
+
+    fake = FakeOs()
+    fake.tick = TickGrid(period_ns=4_000_000, start_ns=123_456_789, spread_ns=0)
+    rep = run_scenario(_realtime_scenario(), _short_realtime(fake)).report
+    (line,) = [x for x in summary(rep).splitlines() if x.startswith("  real time:")]
+    g = rep.host.realtime
+    assert g.tick_after_deadline_us is not None
+    assert line == (
+        f"  real time: SCHED_FIFO 80 on CPU {g.loop_cpus[0] if g.loop_cpus else '?'}; "
+        f"the kernel's tick {g.tick_after_deadline_us[0]:g} us after each deadline"
+    )
+    refused = FakeOs(refuse={"set_scheduler"})
+    rep = run_scenario(_realtime_scenario(), _short_realtime(refused)).report
+    text = summary(rep)
+    assert "real time: normal priority (the policy was refused); the kernel's tick not " in text
+    assert "no tick (a fake OS)" in text
+    lockstep = run_scenario(load_scenario(SC / "glass_plate_contact.yaml"), _short_realtime(fake))
+    assert "real time:" not in summary(lockstep.report)
+
+
 def test_no_tick_or_tick_clearance_off_leaves_the_deadline_and_says_why():
     fake = FakeOs()
     fake.tick = TickGrid(period_ns=4_000_000, start_ns=0, spread_ns=0)
