@@ -61,6 +61,7 @@ import numpy as np
 import yaml
 
 from hil_bench.bus.isolation import ENV_FLAG, isolated_argv
+from hil_bench.run.realtime import RtSettings, plan_cpus
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "realtime_contact.yaml"
@@ -129,11 +130,10 @@ def counted(self):
         grid = measure()
     except ImportError:
         grid = "no hil_bench.run.tick"
-    if not isinstance(grid, str) and self.pacer is not None:
-        n = grid.period_ns // self.pacer.period_ns
-        for r in range(max(n, 1)):
-            x = (grid.start_ns - self.pacer.t0_ns - r * self.pacer.period_ns) % grid.period_ns
-            if x < self.pacer.period_ns:
+    if not isinstance(grid, str) and pacer is not None:
+        for r in range(max(grid.period_ns // pacer.period_ns, 1)):
+            x = (grid.start_ns - pacer.t0_ns - r * pacer.period_ns) % grid.period_ns
+            if x < pacer.period_ns:
                 out["tick_cycle"] = [r, round(x / 1000, 1)]
     # every cycle's and tick's lateness, for the p99 of all runs pooled
     out["raw_loop"] = [round(float(x), 2) for x in late]
@@ -171,14 +171,12 @@ def start_witness(rt: str, where: str) -> subprocess.Popen[str] | None:
     prio = sc["host"]["realtime"]["priority"] if rt != "off" else 0
     policy = ["--policy", sc["host"]["realtime"]["policy"]] if rt != "off" else []
     cmd = [exe, "-m", "-q", "-h", "30000", "-i", str(sc["period_us"]), "-p", str(prio), *policy]
-    if where == "pinned":
-        loop = sc["host"]["realtime"].get("loop_cpu")
-        cpus = sorted(os.sched_getaffinity(0))
-        loop = loop if loop is not None else cpus[-1]  # the runner's default: the last
-        others = [c for c in cpus if c != loop]
-        if not others:
+    if where == "pinned":  # where a child emulator would go: another CPU than the loop's
+        loop_cpu = sc["host"]["realtime"].get("loop_cpu")
+        other = plan_cpus(RtSettings(loop_cpu=loop_cpu), os.sched_getaffinity(0))[1]
+        if other is None:
             return None  # one CPU: a witness there would be on the loop's
-        cmd += ["-a", str(others[0])]
+        cmd += ["-a", str(other)]
     # -D: a cap only; the run's end stops it (SIGINT: it prints its histogram)
     cmd += ["-D", "600"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

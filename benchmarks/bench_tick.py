@@ -19,11 +19,12 @@ import argparse
 import gc
 import os
 import sys
+from typing import Any
 
 import numpy as np
 
 from hil_bench.core.clock import MonotonicClock
-from hil_bench.run.tick import TickGrid, measure
+from hil_bench.run.tick import measure
 
 
 def main() -> int:
@@ -46,9 +47,9 @@ def main() -> int:
         except OSError as exc:
             print(f"SCHED_FIFO refused ({exc}): at normal priority", file=sys.stderr)
     gc.disable()
-    before = measure()
-    if isinstance(before, str):
-        print(f"no tick to measure against: {before}")
+    tick = measure()
+    if isinstance(tick, str):
+        print(f"no tick to measure against: {tick}")
         return 1
     clock = MonotonicClock(spin_ns=args.spin_us * 1000)
     period = args.period_us * 1000
@@ -62,7 +63,6 @@ def main() -> int:
         deadline[k] = d
     after = measure()
     late_us = (woke - deadline) / 1000
-    tick: TickGrid = before
     moved = (
         None if isinstance(after, str) else _circ(after.start_ns - tick.start_ns, tick.period_ns)
     )
@@ -73,7 +73,7 @@ def main() -> int:
         f"moved {drift} µs over the run (samples {tick.spread_ns / 1000:.0f} µs apart)"
     )
     # where each deadline falls after the tick's start, in (-period/2, period/2]
-    rel_us = np.array([_circ(int(d - tick.start_ns), tick.period_ns) for d in deadline]) / 1000
+    rel_us = _circ(deadline - tick.start_ns, tick.period_ns) / 1000
     p50, p99 = np.percentile(late_us, 50), np.percentile(late_us, 99)
     print(f"\noverall: p50 {p50:.1f} µs, p99 {p99:.1f} µs\n")
     print(
@@ -100,7 +100,8 @@ def main() -> int:
     return 0
 
 
-def _circ(x: int, period: int) -> int:
+def _circ(x: Any, period: int) -> Any:
+    """``x`` (ns, an int or an array) on the circle of ``period``, in [-period/2, period/2)."""
     return (x + period // 2) % period - period // 2
 
 

@@ -206,7 +206,7 @@ class Runner:
         self._stalled: list[bool] = []
         self.rt = self._rt_settings()
         self.rt_granted = Granted(self.rt.request)
-        self._tick: TickGrid | str | None = None  # the kernel tick's grid, or why none
+        self._tick: TickGrid | str = "the tick was not measured"  # its grid, or why none
         fifo = self.rt.request != "off"
         self.floor = ConcurrentFloor(  # real time: started with the run, judged beside it
             period_us=scenario.period_us,
@@ -429,7 +429,11 @@ class Runner:
         (its spin, one priority above, would hide the tick's steps) and before the loop's
         policy and its RLIMIT_RTTIME are applied (``measure_tick``: about six tick
         periods of spinning, under the policy only for that)."""
-        if self.rt.request != "off" and self.rt.tick_clearance:
+        if self.rt.request == "off":
+            return
+        if not self.rt.tick_clearance:
+            self._tick = "host.realtime.tick_clearance is false"
+        else:
             self._tick = measure_tick(self.rt, self.opt.realtime_os)
 
     def _first_deadline(self, enabled_ns: int) -> int:
@@ -439,11 +443,8 @@ class Runner:
         g, tick = self.rt_granted, self._tick
         if self.rt.request == "off":
             return base
-        if not self.rt.tick_clearance:
-            g.tick_note = "host.realtime.tick_clearance is false"
-            return base
         if not isinstance(tick, TickGrid):
-            g.tick_note = tick or "the tick was not measured"
+            g.tick_note = tick
             return base
         g.tick_period_us = tick.period_ns / 1000
         spans = keep_clear_ns(self.period_ns, self.floor.offset_ns)

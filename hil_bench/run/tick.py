@@ -120,21 +120,21 @@ def measure(
 
 def _grid(starts: list[int], period: int) -> TickGrid | str:
     """The earliest of ``starts`` (mod ``period``) that half of them follow within
-    ``STEADY_NS``; the circle has no first sample, so each one is tried."""
-    need = (len(starts) + 1) // 2
-    best: tuple[int, int, int] | None = None  # (followers, -lead-in, index)
-    for i, a in enumerate(starts):
-        after = [(b - a) % period for b in starts]
-        near = [x for x in after if x <= STEADY_NS]
-        lead_in = sum(1 for x in after if period - STEADY_NS <= x < period)
-        key = (len(near), -lead_in, i)
-        if len(near) >= need and (best is None or key[:2] > best[:2]):
-            best = key
-    if best is None:
+    ``STEADY_NS``; the circle has no first sample, so each one is tried: the one with
+    the most followers, and of those the one with the fewest samples just before it."""
+
+    def after(a: int) -> list[int]:
+        return [(b - a) % period for b in starts]
+
+    def rank(a: int) -> tuple[int, int]:
+        near = sum(x <= STEADY_NS for x in after(a))
+        lead_in = sum(x >= period - STEADY_NS for x in after(a))
+        return near, -lead_in
+
+    a = max(starts, key=rank)  # the first of equals: samples come in time order
+    if rank(a)[0] < (len(starts) + 1) // 2:
         return "the tick's phase was unsteady (its steps scattered: a stalling machine)"
-    a = starts[best[2]]
-    spread = max(x for x in ((b - a) % period for b in starts) if x <= STEADY_NS)
-    return TickGrid(period, a, spread)
+    return TickGrid(period, a, max(x for x in after(a) if x <= STEADY_NS))
 
 
 def _cmdline() -> str:
@@ -145,8 +145,8 @@ def _cmdline() -> str:
 
 
 def keep_clear_ns(period_ns: int, floor_offset_ns: int | None) -> list[tuple[int, int]]:
-    """The spans (relative to the loop's deadline, mod the period) where a tick should not
-    end: the loop's, and the floor's when one runs ``floor_offset_ns`` after the loop."""
+    """The spans (relative to the loop's deadline, mod the period) where the tick should not
+    fall: the loop's, and the floor's when one runs ``floor_offset_ns`` after the loop."""
     spans = [LOOP_WINDOW_NS]
     if floor_offset_ns is not None:
         spans.append((floor_offset_ns + FLOOR_WINDOW_NS[0], floor_offset_ns + FLOOR_WINDOW_NS[1]))
@@ -155,8 +155,8 @@ def keep_clear_ns(period_ns: int, floor_offset_ns: int | None) -> list[tuple[int
 
 @dataclass(frozen=True)
 class Placement:
-    """Where the loop's first deadline moved (``shift_ns``, less than a period) and where
-    tick ends then fall after each deadline (``after_deadline_ns``, one per tick phase);
+    """Where the loop's first deadline moves (``shift_ns``, less than a period) and where
+    the tick then falls after each deadline (``after_deadline_ns``, one per tick phase);
     ``clearance_ns``: the nearest of them to a span to keep clear."""
 
     shift_ns: int
@@ -167,21 +167,21 @@ class Placement:
 def clear_shift(
     t0_ns: int, period_ns: int, grid: TickGrid, spans: Sequence[tuple[int, int]]
 ) -> Placement | str:
-    """The smallest shift of ``t0_ns`` (the loop's first deadline) that puts tick ends
+    """The smallest shift of ``t0_ns`` (the loop's first deadline) that puts the tick
     farthest from ``spans``; or why no phase is clear (too many tick phases a period)."""
     phases = period_ns // math.gcd(period_ns, grid.period_ns)
     if phases > MAX_PHASES:
         return (
-            f"a tick every {grid.period_ns / 1000:g} µs ends at {phases} phases of the "
+            f"a tick every {grid.period_ns / 1000:g} µs falls at {phases} phases of the "
             f"{period_ns / 1000:g} µs cycle: none is clear of it"
         )
     if any(hi - lo >= period_ns for lo, hi in spans):
         return f"the spans to keep clear cover the whole {period_ns / 1000:g} µs cycle"
-    ends = [(grid.start_ns + j * grid.period_ns - t0_ns) % period_ns for j in range(phases)]
+    ticks = [(grid.start_ns + j * grid.period_ns - t0_ns) % period_ns for j in range(phases)]
     step = max(period_ns // STEPS, 1)
     best: Placement | None = None
     for shift in range(0, period_ns, step):
-        after = tuple(sorted((e - shift) % period_ns for e in ends))
+        after = tuple(sorted((x - shift) % period_ns for x in ticks))
         clearance = min(_distance(x, span, period_ns) for x in after for span in spans)
         if best is None or clearance > best.clearance_ns:
             best = Placement(shift, after, clearance)
@@ -190,10 +190,10 @@ def clear_shift(
 
 
 def first_deadline(base_ns: int, shift_ns: int, period_ns: int, now_ns: int) -> int:
-    """The first deadline at the placed phase (``base_ns`` + ``shift_ns``, mod the period),
-    the earliest one at least ``FIRST_LEAD_NS`` after ``now_ns``: less than a period and
-    ``FIRST_LEAD_NS`` after now, so never more than ``FIRST_LEAD_NS`` (and the time since
-    ENABLE) later than ``base_ns``, a period after ENABLE, however long the period."""
+    """The earliest time at the placed phase (``base_ns`` + ``shift_ns``, mod the period)
+    at least ``FIRST_LEAD_NS`` after ``now_ns``. ``base_ns`` is a period after ENABLE, so
+    the result is never later than it by more than ``FIRST_LEAD_NS`` and the time since
+    ENABLE, however long the period (the DSP's watchdog runs from ENABLE)."""
     earliest = now_ns + FIRST_LEAD_NS
     return earliest + (base_ns + shift_ns - earliest) % period_ns
 

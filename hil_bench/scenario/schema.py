@@ -350,7 +350,7 @@ class RealtimeSettings(Declared):
         True,
         unit="",
         doc="place the loop's deadlines (and the floor's) where the kernel's scheduler tick "
-        "does not end on them; false: where ENABLE puts them (to see what the tick costs)",
+        "does not fall on them; false: where ENABLE puts them (to see what the tick costs)",
     )
 
 
