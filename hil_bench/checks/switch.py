@@ -4,7 +4,10 @@
   over the switch cycle and the one after it (joint space, N·mm).
 - Overshoot is ``(max T_ext − target) / |target|`` in % over the torque phase.
 - Settling time is from the switch to the first cycle after which ``T_ext``
-  stays inside ``target ± band`` until the torque phase ends.
+  stays inside ``target ± band`` until the torque phase ends. A cycle the loop
+  skipped (woken more than a period late) or a stalled one has no sample (NaN):
+  it is not a sample outside the band. Counted as one, a single skipped cycle
+  near the end of a real-time run made its settling time the whole torque phase.
 """
 
 from __future__ import annotations
@@ -60,11 +63,13 @@ def switch_metrics(
     col = "ujoint2_nmm" if torque_dof == "flexion" else "ujoint1_nmm"
     u = buf.column(col)
     lo, hi = max(k0 - 1, 0), min(k0 + 2, buf.rows)
-    if hi - lo >= 2:
-        jump_nmm = float(np.nanmax(np.abs(np.diff(u[lo:hi]))))
+    around = u[lo:hi][~np.isnan(u[lo:hi])]  # a skipped cycle beside the switch sent nothing
+    if around.size >= 2:
+        jump_nmm = float(np.max(np.abs(np.diff(around))))
     end = next((k for k, e in losses if k > k0), buf.rows)
     text = buf.column("text2_nmm" if torque_dof == "flexion" else "text1_nmm")[k0:end]
-    if text.size and target_nmm != 0 and not profiled:
+    sampled = np.nonzero(~np.isnan(text))[0]
+    if sampled.size and target_nmm != 0 and not profiled:
         overshoot_pct = max(
             0.0,
             float(
@@ -72,11 +77,11 @@ def switch_metrics(
             ),
         )
         band = abs(target_nmm) * band_pct / 100.0
-        outside = np.nonzero(~(np.abs(text - target_nmm) <= band))[0]
+        outside = np.nonzero(np.abs(text - target_nmm) > band)[0]  # NaN: no sample
         t = buf.column("t_s")
         if outside.size == 0:
             settling_time_s = 0.0
-        elif outside[-1] + 1 < text.size:
+        elif outside[-1] < sampled[-1]:  # a sample inside the band came after the last out
             settling_time_s = float(t[k0 + outside[-1] + 1] - t[k0])
     return dataclasses.replace(
         summary,
