@@ -22,7 +22,14 @@ host:
   # --rt try|require turns this on: SCHED_FIFO 80 for the loop (last CPU) and the DSP (another)
   realtime: {request: off, policy: fifo, priority: 80, mlock: true}
 expect:
-  switch: {count: 1, time_s: [1.2, 1.45], max_jump_nmm: 5, settle_band_pct: 5, settle_time_s: 0.3}
+  # glass_plate_contact's experiment in real time. The switch's jump and overshoot are
+  # judged there, in lock-step, where they are repeatable: over 25 real-time runs here
+  # (--rt try, 2026-12-21) the jump spread 0.3-90 N·mm (5 runs above 25; three of those
+  # with the host stalled 0.8-1.6 ms just before the contact) and the overshoot 26-38 %,
+  # where a switch with no torque ramp gives 38 N·mm and 45 % in lock-step: in real time
+  # they do not tell a bumpless switch from one that is not. Settling into the 10 % band
+  # took 0.10-0.39 s over 37 real-time runs (0.08-0.21 s in lock-step, seeds 1-20).
+  switch: {count: 1, time_s: [1.2, 1.45], settle_band_pct: 10, settle_time_s: 0.5}
   # relative to a bare sleep loop that runs beside the bench with the same policy: a loaded
   # machine moves both; only jitter of the bench's own fails these
   timing: {p99_lateness_vs_floor: 1.5, max_lateness_vs_floor: 3.0, floor_resolution_us: 50}

@@ -91,6 +91,20 @@ def test_plain_scenarios_have_no_detections():
         assert rep.frames.missing == 0 and rep.injected_faults == []
 
 
+@pytest.mark.slow  # every shipped scenario, full length
+def test_every_shipped_scenario_passes_its_own_expectations_in_lock_step():
+    """A shipped scenario is an example a user starts from: its verdict must be PASS.
+    ``realtime_contact`` kept the first plant's switch bounds (a 5 N·mm jump, a 5 % band)
+    after the hand-like plant's re-derivation, and failed on every run, in lock-step as
+    in real time. In lock-step: real time is judged by the real-time runs themselves."""
+    failed = {}
+    for path in sorted(SC.glob("*.yaml")):
+        rep = run_scenario(load_scenario(path, ["mode=lockstep"]), quick()).report
+        if rep.verdict != "PASS":
+            failed[path.stem] = [(c.name, c.value, c.limit) for c in rep.checks if not c.passed]
+    assert failed == {}
+
+
 @pytest.mark.slow  # three full runs of the drop scenario
 def test_random_drops_are_deterministic_for_a_seed_and_change_with_it():
     path = SC / "fault_bus_drop.yaml"
