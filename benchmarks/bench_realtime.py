@@ -41,6 +41,13 @@ what it witnesses: beside a bare 1 kHz sleep loop on the loop's CPU (a one-off p
 a loose cyclictest at the loop's priority made every second cycle of that loop 5-50 µs
 late in some runs, and in none without it; pinned to the other CPU, less. The floor
 tells a stall from the bench's own lateness without it (both late, or only the loop).
+The null, with ``--null`` (each run followed by one) or ``--placement bare``: the
+bench's arrangement with none of its work, a bare sleep loop on the product's own pieces
+(the scenario's policy, priority and CPU, the tick measured and placed clear of, the
+pacer on the bench's clock) with the concurrent floor beside it as in a run. A bench
+that adds no lateness of its own gets the null's ratio, and on this VM that was not 1.00
+(the README's figures). A last table gives each placement's pooled ratio over the
+null's, from the same minutes.
 Prints a Markdown table; a benchmark, not a test: nothing here asserts.
 """
 
@@ -159,6 +166,102 @@ else:
         duration_s=shorter,
     ))
 """
+
+# The null: the bench's arrangement with none of its work. A bare sleep loop on the
+# product's pieces (the scenario's policy, priority and CPU through ``realtime_loop``, the
+# tick measured and placed clear of, the Pacer on the bench's clock) with the concurrent
+# floor beside it as in a run: what p99 / floor this machine gives when the "bench" adds
+# nothing. Its spread is the noise any bench's ratio is read against.
+BARE = """
+import json, sys, time
+import numpy as np
+from hil_bench.core.clock import MonotonicClock
+from hil_bench.run import floor as fl
+from hil_bench.run.pacer import Pacer
+from hil_bench.run.realtime import RtSettings, loop_cpu, measure_tick, realtime_loop
+from hil_bench.run.tick import TickGrid, clear_shift, first_deadline, keep_clear_ns
+from hil_bench.scenario.schema import load_scenario
+counts, scenario, rt, duration_s, sets = sys.argv[1:]
+c = json.loads(counts)
+sc = load_scenario(scenario, json.loads(sets))
+r = sc.host.realtime
+settings = RtSettings(request=rt, policy=r.policy, priority=r.priority, loop_cpu=r.loop_cpu,
+                      emulator_cpu=r.emulator_cpu, mlock=r.mlock, rttime_limit_ms=r.rttime_limit_ms,
+                      tick_clearance=r.tick_clearance)
+clock, period = MonotonicClock(), sc.period_us * 1000
+floor = fl.ConcurrentFloor(period_us=sc.period_us, policy=r.policy if rt != "off" else "normal",
+                           priority=r.priority if rt != "off" else 0, spin_ns=clock.spin_ns,
+                           enabled=True, cpu=loop_cpu(settings))
+seen = {}
+stop = fl.ReferenceFloor.stop
+def kept_stop(self, *a, **k):
+    seen["floor"] = stop(self, *a, **k)
+    return seen["floor"]
+fl.ReferenceFloor.stop = kept_stop
+grid = measure_tick(settings) if rt != "off" and r.tick_clearance else "not measured"
+floor.start()
+n = int(float(duration_s) * 1e9 / period)
+late = np.zeros(n)
+tick = "–"
+with realtime_loop(settings) as granted:
+    base = clock.now_ns() + period
+    t0 = base
+    if isinstance(grid, TickGrid):
+        placed = clear_shift(base, period, grid, keep_clear_ns(period, floor.offset_ns))
+        if isinstance(placed, str):
+            tick = placed
+        else:
+            t0 = first_deadline(base, placed.shift_ns, period, clock.now_ns())
+            tick = "/".join(f"{x / 1000:.1f}" for x in placed.after_deadline_ns)
+    else:
+        tick = grid
+    pacer = Pacer(clock, period, t0, realtime=True)
+    with floor.beside(t0):
+        start = time.monotonic_ns()
+        for k in range(n):
+            deadline, woke = pacer.wait(k)
+            late[k] = (woke - deadline) / 1000
+        end = time.monotonic_ns()
+floor.reference()
+ticks = seen.get("floor")
+ref = np.array(ticks.window_us(start, end)) if ticks else np.zeros(0)
+th = c["thresholds_us"]
+fd = np.array(ticks.deadline_ns, dtype=np.int64) if ticks else np.zeros(0, np.int64)
+flt = np.array(ticks.lateness_ns, dtype=np.int64) / 1000 if ticks else np.zeros(0)
+inside = (fd >= start) & (fd <= end)
+after = ((fd[inside] - t0) // period) % 4
+hit = (flt[inside] > 5) & (flt[inside] < 50)
+def p(x, q):
+    return round(float(np.percentile(x, q)), 2) if x.size else None
+out = {
+    "granted": f"{granted.policy or 'normal'} {granted.priority or ''}".strip(), "cycles": n,
+    "p99": p(late, 99), "floor_p99": p(ref, 99), "max": p(late, 100), "floor_max": p(ref, 100),
+    "loop": [int((late > t).sum()) for t in th], "floor": [int((ref > t).sum()) for t in th],
+    "by4": np.bincount(np.flatnonzero((late > 5) & (late < 50)) % 4, minlength=4).tolist(),
+    "floor_by4": np.bincount(after[hit], minlength=4).tolist(), "tick": tick,
+    "raw_loop": [round(float(x), 2) for x in late], "raw_floor": [round(float(x), 2) for x in ref],
+}
+open(c["out"], "w").write(json.dumps(out))
+"""
+
+
+def bare_run(checkout: Path, rt: str, duration_s: float, sets: list[str]) -> dict[str, object]:
+    """One run of the null (``BARE``): a row like ``one_run``'s, with no bench in it."""
+    scenario = str(checkout / SCENARIO.relative_to(ROOT))
+    with tempfile.TemporaryDirectory() as out:
+        load = os.getloadavg()[0]
+        counts_file = Path(out) / "counts.json"
+        counts = json.dumps({"thresholds_us": THRESHOLDS_US, "out": str(counts_file)})
+        cmd = [sys.executable, "-c", BARE, counts, scenario, rt, str(duration_s), json.dumps(sets)]
+        env = {**os.environ, "PYTHONPATH": str(checkout)}
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=checkout, env=env)
+        if not counts_file.exists():
+            return {"placement": "bare", "error": proc.stderr.strip()[-200:], "load": load}
+        b = json.loads(counts_file.read_text())
+    row: dict[str, object] = {"placement": "bare", "load": load, **b}
+    row.update(late_loop=b["loop"], late_floor=b["floor"], stale="–", tick_cycle=None)
+    row.update(rtt_p50="–", loop_p50="–", missed="–", aborted=None, ct_p99=None, ct_max=None)
+    return row
 
 
 def start_witness(rt: str, where: str) -> subprocess.Popen[str] | None:
@@ -302,7 +405,7 @@ def main() -> int:
         "--duration", type=float, default=3.0, help="seconds per run (the scenario's duration_s)"
     )
     ap.add_argument("--rt", choices=["off", "try", "require"], default="try")
-    ap.add_argument("--placement", choices=[*PLACEMENTS, *WRITERS, "all"], default="all")
+    ap.add_argument("--placement", choices=[*PLACEMENTS, *WRITERS, "bare", "all"], default="all")
     ap.add_argument("--checkout", type=Path, action="append", default=[])
     ap.add_argument(
         "--arm",
@@ -316,6 +419,11 @@ def main() -> int:
         choices=["pinned", "loose", "off"],
         default="off",
         help="cyclictest beside each run: on another CPU than the loop's, anywhere, or none",
+    )
+    ap.add_argument(
+        "--null",
+        action="store_true",
+        help="follow every run with one of the null (a bare sleep loop beside the floor)",
     )
     args = ap.parse_args()
     places = [*PLACEMENTS, *WRITERS] if args.placement == "all" else [args.placement]
@@ -342,9 +450,17 @@ def main() -> int:
     for place in places:
         for k in range(args.runs):
             for path, name, sets in checkouts:
-                r = one_run(path, place, args.rt, args.duration, sets, args.witness)
+                r = (
+                    bare_run(path, args.rt, args.duration, sets)
+                    if place == "bare"
+                    else one_run(path, place, args.rt, args.duration, sets, args.witness)
+                )
                 rows.setdefault((name, place), []).append(r)
                 _row(name, place, k, r)
+            if args.null and place != "bare":
+                r = bare_run(ROOT, args.rt, args.duration, [])
+                rows.setdefault((ROOT.name, "bare"), []).append(r)
+                _row(ROOT.name, "bare", k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
           "pooled p99 / floor p99 µs (all runs' cycles and ticks) | "
           f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
@@ -352,6 +468,7 @@ def main() -> int:
     print("|---" * 13 + "|")
     for (name, place), runs in rows.items():
         _summary(name, place, [r for r in runs if "error" not in r])
+    _against_null(rows)
     return 0
 
 
@@ -373,18 +490,45 @@ def _summed(runs: list[dict[str, object]], key: str) -> str:
     return _counts([sum(col) for col in zip(*lists, strict=True)]) if lists else "–"
 
 
-def _pooled(runs: list[dict[str, object]]) -> str:
-    """The p99 of every run's cycles together against the same of the floor's ticks, and
-    their ratio. A 3 s run's p99 is its 30th-latest cycle, and at a p99 of 2 µs one
-    cluster of 30 cycles a few microseconds late, which this VM gives the loop and the
-    floor alike in different runs, decides a run's ratio; pooled, it does not."""
-    pairs = [(r["raw_loop"], r["raw_floor"]) for r in runs]
+def _pooled_p99s(runs: list[dict[str, object]]) -> tuple[float, float] | None:
+    """The p99 of every run's cycles together, and the same of the floor's ticks. A 3 s
+    run's p99 is its 30th-latest cycle, and at a p99 of 2 µs one cluster of 30 cycles a
+    few microseconds late, which this VM gives the loop and the floor alike in different
+    runs, decides a run's ratio; pooled, it does not."""
+    pairs = [(r["raw_loop"], r["raw_floor"]) for r in runs if "error" not in r]
     loop = [x for a, b in pairs if isinstance(a, list) and isinstance(b, list) for x in a]
     ref = [x for a, b in pairs if isinstance(a, list) and isinstance(b, list) for x in b]
     if not loop or not ref:
+        return None
+    return float(np.percentile(loop, 99)), float(np.percentile(ref, 99))
+
+
+def _pooled(runs: list[dict[str, object]]) -> str:
+    pooled = _pooled_p99s(runs)
+    if pooled is None:
         return "–"
-    p, f = float(np.percentile(loop, 99)), float(np.percentile(ref, 99))
+    p, f = pooled
     return f"{p:.2f} / {f:.2f} = **{p / f:.2f}**" if f > 0 else f"{p:.2f} / {f:.2f}"
+
+
+def _against_null(rows: dict[tuple[str, str], list[dict[str, object]]]) -> None:
+    """Each placement's pooled ratio over the null's, from the same minutes: what the
+    bench adds to the ratio beyond what a bench that does nothing gets."""
+    null = [r for (_, place), runs in rows.items() if place == "bare" for r in runs]
+    n = _pooled_p99s(null)
+    if n is None or n[1] <= 0:
+        return
+    lines = []
+    for (name, place), runs in rows.items():
+        b = _pooled_p99s(runs)
+        if place == "bare" or b is None or b[1] <= 0:
+            continue
+        bench, base = b[0] / b[1], n[0] / n[1]
+        lines.append(f"| {name} | {place} | {bench:.2f} | {base:.2f} | **{bench / base:.2f}** |")
+    if lines:  # ``--placement bare`` alone: nothing to set over it
+        print("\n| checkout | emulator | pooled p99 / floor | the null's | over the null's |")
+        print("|---" * 5 + "|")
+        print("\n".join(lines))
 
 
 def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
