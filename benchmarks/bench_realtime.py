@@ -199,30 +199,33 @@ def kept_stop(self, *a, **k):
     return seen["floor"]
 fl.ReferenceFloor.stop = kept_stop
 grid = measure_tick(settings) if rt != "off" and r.tick_clearance else "not measured"
-floor.start()
-n = int(float(duration_s) * 1e9 / period)
-late = np.zeros(n)
-tick = "–"
-with realtime_loop(settings) as granted:
-    base = clock.now_ns() + period
-    t0 = base
-    if isinstance(grid, TickGrid):
-        placed = clear_shift(base, period, grid, keep_clear_ns(period, floor.offset_ns))
-        if isinstance(placed, str):
-            tick = placed
+try:  # the floor's process ends on every path, as the runner ends it
+    floor.start()
+    n = int(float(duration_s) * 1e9 / period)
+    late = np.zeros(n)
+    tick = "–"
+    with realtime_loop(settings) as granted:
+        base = clock.now_ns() + period
+        t0 = base
+        if isinstance(grid, TickGrid):
+            placed = clear_shift(base, period, grid, keep_clear_ns(period, floor.offset_ns))
+            if isinstance(placed, str):
+                tick = placed
+            else:
+                t0 = first_deadline(base, placed.shift_ns, period, clock.now_ns())
+                tick = "/".join(f"{x / 1000:.1f}" for x in placed.after_deadline_ns)
         else:
-            t0 = first_deadline(base, placed.shift_ns, period, clock.now_ns())
-            tick = "/".join(f"{x / 1000:.1f}" for x in placed.after_deadline_ns)
-    else:
-        tick = grid
-    pacer = Pacer(clock, period, t0, realtime=True)
-    with floor.beside(t0):
-        start = time.monotonic_ns()
-        for k in range(n):
-            deadline, woke = pacer.wait(k)
-            late[k] = (woke - deadline) / 1000
-        end = time.monotonic_ns()
-floor.reference()
+            tick = grid
+        pacer = Pacer(clock, period, t0, realtime=True)
+        with floor.beside(t0):
+            start = time.monotonic_ns()
+            for k in range(n):
+                deadline, woke = pacer.wait(k)
+                late[k] = (woke - deadline) / 1000
+            end = time.monotonic_ns()
+    floor.reference()
+finally:
+    floor.close()
 ticks = seen.get("floor")
 ref = np.array(ticks.window_us(start, end)) if ticks else np.zeros(0)
 th = c["thresholds_us"]
@@ -233,7 +236,16 @@ after = ((fd[inside] - t0) // period) % 4
 hit = (flt[inside] > 5) & (flt[inside] < 50)
 def p(x, q):
     return round(float(np.percentile(x, q)), 2) if x.size else None
+# judged as the scenario judges a run: its own timing checks against the floor
+from types import SimpleNamespace as NS
+from hil_bench.checks.timing import _vs_floor_checks, lateness_summary
+judged = _vs_floor_checks(
+    NS(lateness=lateness_summary(late, sc.period_us),
+       reference=NS(lateness=lateness_summary(ref, sc.period_us)) if ref.size else None),
+    sc.expect.timing, realtime=True,
+) if sc.expect.timing is not None else []
 out = {
+    "vs_floor_failed": [ch.name.split(".")[1].split("_")[0] for ch in judged if not ch.passed],
     "granted": f"{granted.policy or 'normal'} {granted.priority or ''}".strip(), "cycles": n,
     "p99": p(late, 99), "floor_p99": p(ref, 99), "max": p(late, 100), "floor_max": p(ref, 100),
     "loop": [int((late > t).sum()) for t in th], "floor": [int((ref > t).sum()) for t in th],
@@ -241,12 +253,16 @@ out = {
     "floor_by4": np.bincount(after[hit], minlength=4).tolist(), "tick": tick,
     "raw_loop": [round(float(x), 2) for x in late], "raw_floor": [round(float(x), 2) for x in ref],
 }
-open(c["out"], "w").write(json.dumps(out))
+with open(c["out"], "w") as f:
+    f.write(json.dumps(out))
 """
 
 
-def bare_run(checkout: Path, rt: str, duration_s: float, sets: list[str]) -> dict[str, object]:
-    """One run of the null (``BARE``): a row like ``one_run``'s, with no bench in it."""
+def bare_run(
+    checkout: Path, rt: str, duration_s: float, sets: list[str], witness: str
+) -> dict[str, object]:
+    """One run of the null (``BARE``): a row like ``one_run``'s, with no bench in it (and
+    the same witness beside it as the bench's runs, which it perturbs alike)."""
     scenario = str(checkout / SCENARIO.relative_to(ROOT))
     with tempfile.TemporaryDirectory() as out:
         load = os.getloadavg()[0]
@@ -254,13 +270,17 @@ def bare_run(checkout: Path, rt: str, duration_s: float, sets: list[str]) -> dic
         counts = json.dumps({"thresholds_us": THRESHOLDS_US, "out": str(counts_file)})
         cmd = [sys.executable, "-c", BARE, counts, scenario, rt, str(duration_s), json.dumps(sets)]
         env = {**os.environ, "PYTHONPATH": str(checkout)}
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=checkout, env=env)
+        beside = start_witness(rt, witness)
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=checkout, env=env)
+        finally:
+            ct_p99, ct_max = stop_witness(beside)
         if not counts_file.exists():
             return {"placement": "bare", "error": proc.stderr.strip()[-200:], "load": load}
         b = json.loads(counts_file.read_text())
     row: dict[str, object] = {"placement": "bare", "load": load, **b}
     row.update(late_loop=b["loop"], late_floor=b["floor"], stale="–", tick_cycle=None)
-    row.update(rtt_p50="–", loop_p50="–", missed="–", aborted=None, ct_p99=None, ct_max=None)
+    row.update(rtt_p50="–", loop_p50="–", missed="–", aborted=None, ct_p99=ct_p99, ct_max=ct_max)
     return row
 
 
@@ -360,6 +380,7 @@ def one_run(
         rep = json.loads(reports[0].read_text())
         paired = json.loads(counts_file.read_text()) if counts_file.exists() else {}
     t = rep["timing"]
+    vs_floor = [c for c in rep.get("checks", []) if c["name"].endswith("_lateness_vs_floor")]
     ref = (t.get("reference") or {}).get("lateness_us") or {}
     lat = t["lateness_us"] or {}
     g = rep["host"]["realtime"]
@@ -389,6 +410,11 @@ def one_run(
         "aborted": rep["abort_reason"],
         "ct_p99": ct_p99,
         "ct_max": ct_max,
+        "vs_floor_failed": [
+            c["name"].split(".")[1].split("_")[0] for c in vs_floor if not c["passed"]
+        ]
+        if vs_floor
+        else None,
     }
 
 
@@ -451,21 +477,22 @@ def main() -> int:
         for k in range(args.runs):
             for path, name, sets in checkouts:
                 r = (
-                    bare_run(path, args.rt, args.duration, sets)
+                    bare_run(path, args.rt, args.duration, sets, args.witness)
                     if place == "bare"
                     else one_run(path, place, args.rt, args.duration, sets, args.witness)
                 )
                 rows.setdefault((name, place), []).append(r)
                 _row(name, place, k, r)
-            if args.null and place != "bare":
-                r = bare_run(ROOT, args.rt, args.duration, [])
-                rows.setdefault((ROOT.name, "bare"), []).append(r)
-                _row(ROOT.name, "bare", k, r)
+            if args.null and place != "bare":  # the null of these minutes: this placement's
+                r = bare_run(ROOT, args.rt, args.duration, [], args.witness)
+                rows.setdefault((ROOT.name, f"bare/{place}"), []).append(r)
+                _row(ROOT.name, f"bare/{place}", k, r)
     print(f"\n| checkout | emulator | runs | load avg | median p99 / floor | ≤ 1.1 × floor | "
           "pooled p99 / floor p99 µs (all runs' cycles and ticks) | "
           f"p99 ≤ 150 µs | loop cycles > {late} µs (sum) | floor ticks > {late} µs (sum) | "
-          "stale cycles (sum) | median round trip p50 µs | median loop p50 µs |")  # fmt: skip
-    print("|---" * 13 + "|")
+          "stale cycles (sum) | median round trip p50 µs | median loop p50 µs | "
+          "runs the scenario's checks against the floor fail |")  # fmt: skip
+    print("|---" * 14 + "|")
     for (name, place), runs in rows.items():
         _summary(name, place, [r for r in runs if "error" not in r])
     _against_null(rows)
@@ -504,6 +531,7 @@ def _pooled_p99s(runs: list[dict[str, object]]) -> tuple[float, float] | None:
 
 
 def _pooled(runs: list[dict[str, object]]) -> str:
+    """``_pooled_p99s`` and their ratio, for the summary."""
     pooled = _pooled_p99s(runs)
     if pooled is None:
         return "–"
@@ -512,16 +540,13 @@ def _pooled(runs: list[dict[str, object]]) -> str:
 
 
 def _against_null(rows: dict[tuple[str, str], list[dict[str, object]]]) -> None:
-    """Each placement's pooled ratio over the null's, from the same minutes: what the
-    bench adds to the ratio beyond what a bench that does nothing gets."""
-    null = [r for (_, place), runs in rows.items() if place == "bare" for r in runs]
-    n = _pooled_p99s(null)
-    if n is None or n[1] <= 0:
-        return
+    """Each placement's pooled ratio over that of the null run after each of its runs:
+    what the bench adds beyond what a bench that does nothing gets, in the same minutes."""
     lines = []
     for (name, place), runs in rows.items():
-        b = _pooled_p99s(runs)
-        if place == "bare" or b is None or b[1] <= 0:
+        null, b = rows.get((ROOT.name, f"bare/{place}")), _pooled_p99s(runs)
+        n = _pooled_p99s(null) if null else None
+        if b is None or n is None or b[1] <= 0 or n[1] <= 0:
             continue
         bench, base = b[0] / b[1], n[0] / n[1]
         lines.append(f"| {name} | {place} | {bench:.2f} | {base:.2f} | **{bench / base:.2f}** |")
@@ -548,9 +573,21 @@ def _summary(name: str, place: str, runs: list[dict[str, object]]) -> None:
         f"{_summed(runs, 'late_loop')} | {_summed(runs, 'late_floor')} | "
         f"{sum(int(r['stale']) for r in runs if isinstance(r['stale'], int))} | "
         f"{_median([_num(r['rtt_p50']) for r in runs])} | "
-        f"{_median([_num(r['loop_p50']) for r in runs])} |",
+        f"{_median([_num(r['loop_p50']) for r in runs])} | {_judged(runs)} |",
         flush=True,
     )
+
+
+def _judged(runs: list[dict[str, object]]) -> str:
+    """How many runs the scenario's own timing checks against the floor would fail
+    (``expect.timing.*_lateness_vs_floor``, the floor taken as at least its resolution)."""
+    failed = [r.get("vs_floor_failed") for r in runs]
+    known = [f for f in failed if isinstance(f, list)]
+    if not known:
+        return "–"
+    p99 = sum("p99" in f for f in known)
+    top = sum("max" in f for f in known)
+    return f"{sum(bool(f) for f in known)} of {len(known)} (p99 {p99}, max {top})"
 
 
 def _row(name: str, place: str, k: int, r: dict[str, object]) -> None:

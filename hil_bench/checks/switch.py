@@ -1,7 +1,8 @@
 """Contact-switch behaviour: count, time, bumpless jump, overshoot, settling, loss.
 
 - The command jump is ``max |u_joint(k) − u_joint(k−1)|`` on the switching DoF
-  over the switch cycle and the one after it (joint space, N·mm).
+  over the switch cycle and the one after it (joint space, N·mm), ``k−1`` being the
+  last cycle that sent a command.
 - Overshoot is ``(max T_ext − target) / |target|`` in % over the torque phase.
 - Settling time is from the switch to the first cycle after which ``T_ext``
   stays inside ``target ± band`` until the torque phase ends. A cycle the loop
@@ -62,10 +63,14 @@ def switch_metrics(
     k0, _ = first
     col = "ujoint2_nmm" if torque_dof == "flexion" else "ujoint1_nmm"
     u = buf.column(col)
-    lo, hi = max(k0 - 1, 0), min(k0 + 2, buf.rows)
-    around = u[lo:hi][~np.isnan(u[lo:hi])]  # a skipped cycle beside the switch sent nothing
-    if around.size >= 2:
-        jump_nmm = float(np.max(np.abs(np.diff(around))))
+    # the commands the DSP applied in turn: the last one sent before the switch cycle (a
+    # skipped cycle sends nothing, and the DSP holds the last command), the switch
+    # cycle's and the next one's
+    before = u[:k0][~np.isnan(u[:k0])][-1:]
+    after = u[k0 : min(k0 + 2, buf.rows)]
+    applied = np.concatenate([before, after[~np.isnan(after)]])
+    if applied.size >= 2:
+        jump_nmm = float(np.max(np.abs(np.diff(applied))))
     end = next((k for k, e in losses if k > k0), buf.rows)
     text = buf.column("text2_nmm" if torque_dof == "flexion" else "text1_nmm")[k0:end]
     sampled = np.nonzero(~np.isnan(text))[0]
@@ -82,7 +87,8 @@ def switch_metrics(
         if outside.size == 0:
             settling_time_s = 0.0
         elif outside[-1] < sampled[-1]:  # a sample inside the band came after the last out
-            settling_time_s = float(t[k0 + outside[-1] + 1] - t[k0])
+            inside = sampled[np.searchsorted(sampled, outside[-1], side="right")]
+            settling_time_s = float(t[k0 + inside] - t[k0])
     return dataclasses.replace(
         summary,
         max_jump_nmm=jump_nmm,

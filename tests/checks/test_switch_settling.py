@@ -13,6 +13,7 @@ import pytest
 
 from hil_bench.checks.switch import switch_metrics
 from hil_bench.control import ControlEvent
+from hil_bench.output.sections import SwitchSummary
 from hil_bench.output.trace import COL, TraceBuffer
 
 TARGET_NMM = 300.0
@@ -37,7 +38,7 @@ def trace(*, skipped: list[int], excursion_at: int | None = None) -> TraceBuffer
     return buf
 
 
-def metrics(buf: TraceBuffer):  # type: ignore[no-untyped-def]
+def metrics(buf: TraceBuffer) -> SwitchSummary:
     switch = ControlEvent("switch", SWITCH_AT / 1000.0, "flexion", "position", "torque", 30.0)
     return switch_metrics(
         buf, [(SWITCH_AT, switch)], target_nmm=TARGET_NMM, band_pct=10, torque_dof="flexion"
@@ -62,6 +63,15 @@ def test_a_torque_phase_that_ends_outside_the_band_has_not_settled() -> None:
     assert metrics(trace(skipped=[999], excursion_at=998)).settling_time_s is None
 
 
-def test_the_jump_skips_a_cycle_beside_the_switch_that_sent_nothing() -> None:
+def test_settling_ends_at_the_first_sample_inside_the_band_not_at_a_skipped_row() -> None:
+    # the torque enters the band at cycle 150; with 150-152 skipped, 153 is the first sample
+    assert metrics(trace(skipped=[150, 151, 152])).settling_time_s == pytest.approx(0.053)
+
+
+def test_the_jump_is_from_the_last_command_sent_before_the_switch() -> None:
+    """A skipped cycle sends nothing and the DSP holds the last command: the actuator
+    still steps from it to the switch cycle's command."""
     assert metrics(trace(skipped=[])).max_jump_nmm == 4.0
-    assert metrics(trace(skipped=[SWITCH_AT - 1])).max_jump_nmm == 0.0
+    assert metrics(trace(skipped=[SWITCH_AT - 1])).max_jump_nmm == 4.0
+    assert metrics(trace(skipped=[SWITCH_AT - 2, SWITCH_AT - 1])).max_jump_nmm == 4.0
+    assert metrics(trace(skipped=[SWITCH_AT + 1])).max_jump_nmm == 4.0
