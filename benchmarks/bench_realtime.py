@@ -82,24 +82,60 @@ PLACEMENTS = {
 WRITERS = {"thread-bare": (False, None), "thread-log": (False, ".log"), "thread-rec": (True, None)}
 THRESHOLDS_US = (5, 20, 50, 100, 300, 1000)
 SCENARIO_S = float(yaml.safe_load(SCENARIO.read_text())["duration_s"])  # its own length
+# What both drivers below count, in the child: the floor's samples kept as it stops
+# (``seen``), and ``paired``: the loop's cycles and the floor's ticks inside the loop's
+# span beyond each threshold, 5-50 µs late by index mod 4, and every one for the pool.
+PAIRED = """
+import numpy as np
+from hil_bench.run import floor as _floor
+seen = {}
+_stop = _floor.ReferenceFloor.stop
+def _kept_stop(self, *a, **k):
+    seen["floor"] = _stop(self, *a, **k)
+    return seen["floor"]
+_floor.ReferenceFloor.stop = _kept_stop
+def paired(every, span, t0_ns, period_ns, thresholds):
+    # (counts, the floor's lateness µs inside ``span`` or None); ``every``: each cycle's
+    # lateness µs by its index, NaN where none (a skipped or stalled cycle)
+    late = every[~np.isnan(every)]
+    # cycles 5-50 µs late by their index mod 4: one residue far above the others is a
+    # disturbance every 4 ms at a fixed phase (a 250 Hz tick's period); two, every 2 ms
+    out = {
+        "loop": [int((late > t).sum()) for t in thresholds],
+        "by4": np.bincount(np.flatnonzero((every > 5) & (every < 50)) % 4, minlength=4).tolist(),
+        "raw_loop": [round(float(x), 2) for x in late],
+        "floor": None, "floor_by4": None, "raw_floor": None,
+    }
+    ticks = seen.get("floor")
+    if ticks is None or span is None:
+        return out, None
+    ref = np.array(ticks.window_us(*span))
+    out["floor"] = [int((ref > t).sum()) for t in thresholds]
+    out["raw_floor"] = [round(float(x), 2) for x in ref]
+    if t0_ns is not None:  # the floor's ticks 5-50 µs late by the loop's cycle they follow
+        fd = np.array(ticks.deadline_ns, dtype=np.int64)
+        fl = np.array(ticks.lateness_ns, dtype=np.int64) / 1000
+        inside = (fd >= span[0]) & (fd <= span[1])
+        after = ((fd[inside] - t0_ns) // period_ns) % 4
+        hit = (fl[inside] > 5) & (fl[inside] < 50)
+        out["floor_by4"] = np.bincount(after[hit], minlength=4).tolist()
+    return out, ref
+"""
 # Each run goes through this driver: the command line (``cli``) or the library (``lib``),
 # with the loop's per-cycle lateness and the floor's ticks inside the loop's span kept
 # (wrapping public methods only, so that any checkout can be measured), and the cycles
 # beyond each threshold counted for both: a paired comparison of the same run, beside
 # the p99 ratio, that single microseconds at a p99 of 2 µs do not swing.
-DRIVER = """
+DRIVER = (
+    PAIRED
+    + """
 import json, sys, time
 from contextlib import contextmanager
 from pathlib import Path
-import numpy as np
 from hil_bench.run import floor, runner
 counts, how, *argv = sys.argv[1:]
 thresholds = json.loads(counts)["thresholds_us"]
-seen = {}
-stop, beside, run = floor.ReferenceFloor.stop, floor.ConcurrentFloor.beside, runner.Runner.run
-def kept_stop(self, *a, **k):
-    seen["floor"] = stop(self, *a, **k)
-    return seen["floor"]
+beside, run = floor.ConcurrentFloor.beside, runner.Runner.run
 @contextmanager
 def spanned(self, *a, **k):
     with beside(self, *a, **k):
@@ -110,26 +146,13 @@ def spanned(self, *a, **k):
             seen["span"] = (start, time.monotonic_ns())
 def counted(self):
     result = run(self)
-    late = result.trace.column("lateness_us")
-    late = late[~np.isnan(late)]
-    ticks = seen.get("floor")
-    ref = np.array(ticks.window_us(*seen["span"])) if ticks and "span" in seen else None
-    out = {"loop": [int((late > t).sum()) for t in thresholds]}
-    out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
-    # cycles 5-50 µs late by their index mod 4: one residue far above the others is a
-    # disturbance every 4 ms at a fixed phase (a 250 Hz tick's period); two, every 2 ms
-    every = result.trace.column("lateness_us")
-    out["by4"] = np.bincount(np.flatnonzero((every > 5) & (every < 50)) % 4, minlength=4).tolist()
-    out["floor"] = None if ref is None else [int((ref > t).sum()) for t in thresholds]
-    # the floor's ticks 5-50 µs late by the index of the loop's cycle they follow, mod 4
     pacer = self.pacer
-    if ref is not None and pacer is not None:
-        fd = np.array(ticks.deadline_ns, dtype=np.int64)
-        fl = np.array(ticks.lateness_ns, dtype=np.int64) / 1000
-        inside = (fd >= seen["span"][0]) & (fd <= seen["span"][1])
-        after = ((fd[inside] - pacer.t0_ns) // pacer.period_ns) % 4
-        hit = (fl[inside] > 5) & (fl[inside] < 50)
-        out["floor_by4"] = np.bincount(after[hit], minlength=4).tolist()
+    out, _ = paired(
+        result.trace.column("lateness_us"), seen.get("span"),
+        pacer.t0_ns if pacer is not None else None,
+        pacer.period_ns if pacer is not None else None, thresholds,
+    )
+    out["stale"] = int((result.trace.column("fresh") == 0).sum())  # cycles on an old answer
     # which cycle mod 4 the kernel's tick steps in, and how far after its deadline: the
     # grid is measured here, after the run (it is fixed), for checkouts without the module
     try:
@@ -142,12 +165,9 @@ def counted(self):
             x = (grid.start_ns - pacer.t0_ns - r * pacer.period_ns) % grid.period_ns
             if x < pacer.period_ns:
                 out["tick_cycle"] = [r, round(x / 1000, 1)]
-    # every cycle's and tick's lateness, for the p99 of all runs pooled
-    out["raw_loop"] = [round(float(x), 2) for x in late]
-    out["raw_floor"] = None if ref is None else [round(float(x), 2) for x in ref]
     Path(json.loads(counts)["out"]).write_text(json.dumps(out))
     return result
-floor.ReferenceFloor.stop, floor.ConcurrentFloor.beside = kept_stop, spanned
+floor.ConcurrentFloor.beside = spanned
 runner.Runner.run = counted
 if how == "cli":
     from hil_bench.cli import main
@@ -166,56 +186,44 @@ else:
         duration_s=shorter,
     ))
 """
+)
 
 # The null: the bench's arrangement with none of its work. A bare sleep loop on the
 # product's pieces (the scenario's policy, priority and CPU through ``realtime_loop``, the
 # tick measured and placed clear of, the Pacer on the bench's clock) with the concurrent
 # floor beside it as in a run: what p99 / floor this machine gives when the "bench" adds
 # nothing. Its spread is the noise any bench's ratio is read against.
-BARE = """
+BARE = (
+    PAIRED
+    + """
 import json, sys, time
-import numpy as np
+from types import SimpleNamespace as NS
+from hil_bench.checks.timing import lateness_summary, vs_floor_checks
 from hil_bench.core.clock import MonotonicClock
-from hil_bench.run import floor as fl
 from hil_bench.run.pacer import Pacer
 from hil_bench.run.realtime import RtSettings, loop_cpu, measure_tick, realtime_loop
-from hil_bench.run.tick import TickGrid, clear_shift, first_deadline, keep_clear_ns
+from hil_bench.run.tick import TickGrid, place
 from hil_bench.scenario.schema import load_scenario
 counts, scenario, rt, duration_s, sets = sys.argv[1:]
 c = json.loads(counts)
 sc = load_scenario(scenario, json.loads(sets))
 r = sc.host.realtime
-settings = RtSettings(request=rt, policy=r.policy, priority=r.priority, loop_cpu=r.loop_cpu,
-                      emulator_cpu=r.emulator_cpu, mlock=r.mlock, rttime_limit_ms=r.rttime_limit_ms,
-                      tick_clearance=r.tick_clearance)
+settings = RtSettings.of(r, rt)
 clock, period = MonotonicClock(), sc.period_us * 1000
-floor = fl.ConcurrentFloor(period_us=sc.period_us, policy=r.policy if rt != "off" else "normal",
-                           priority=r.priority if rt != "off" else 0, spin_ns=clock.spin_ns,
-                           enabled=True, cpu=loop_cpu(settings))
-seen = {}
-stop = fl.ReferenceFloor.stop
-def kept_stop(self, *a, **k):
-    seen["floor"] = stop(self, *a, **k)
-    return seen["floor"]
-fl.ReferenceFloor.stop = kept_stop
+floor = _floor.ConcurrentFloor(period_us=sc.period_us, policy=r.policy if rt != "off" else "normal",
+                               priority=r.priority if rt != "off" else 0, spin_ns=clock.spin_ns,
+                               enabled=True, cpu=loop_cpu(settings))
 grid = measure_tick(settings) if rt != "off" and r.tick_clearance else "not measured"
 try:  # the floor's process ends on every path, as the runner ends it
     floor.start()
     n = int(float(duration_s) * 1e9 / period)
     late = np.zeros(n)
-    tick = "–"
     with realtime_loop(settings) as granted:
-        base = clock.now_ns() + period
-        t0 = base
+        t0, placed = clock.now_ns() + period, grid
         if isinstance(grid, TickGrid):
-            placed = clear_shift(base, period, grid, keep_clear_ns(period, floor.offset_ns))
-            if isinstance(placed, str):
-                tick = placed
-            else:
-                t0 = first_deadline(base, placed.shift_ns, period, clock.now_ns())
-                tick = "/".join(f"{x / 1000:.1f}" for x in placed.after_deadline_ns)
-        else:
-            tick = grid
+            t0, placed = place(t0, period, grid, floor.offset_ns, clock.now_ns())
+        tick = placed if isinstance(placed, str) else "/".join(
+            f"{x / 1000:.1f}" for x in placed.after_deadline_ns)
         pacer = Pacer(clock, period, t0, realtime=True)
         with floor.beside(t0):
             start = time.monotonic_ns()
@@ -226,36 +234,26 @@ try:  # the floor's process ends on every path, as the runner ends it
     floor.reference()
 finally:
     floor.close()
-ticks = seen.get("floor")
-ref = np.array(ticks.window_us(start, end)) if ticks else np.zeros(0)
-th = c["thresholds_us"]
-fd = np.array(ticks.deadline_ns, dtype=np.int64) if ticks else np.zeros(0, np.int64)
-flt = np.array(ticks.lateness_ns, dtype=np.int64) / 1000 if ticks else np.zeros(0)
-inside = (fd >= start) & (fd <= end)
-after = ((fd[inside] - t0) // period) % 4
-hit = (flt[inside] > 5) & (flt[inside] < 50)
+out, ref = paired(late, (start, end), t0, period, c["thresholds_us"])
+ref = ref if ref is not None else np.zeros(0)
 def p(x, q):
     return round(float(np.percentile(x, q)), 2) if x.size else None
 # judged as the scenario judges a run: its own timing checks against the floor
-from types import SimpleNamespace as NS
-from hil_bench.checks.timing import _vs_floor_checks, lateness_summary
-judged = _vs_floor_checks(
+judged = vs_floor_checks(
     NS(lateness=lateness_summary(late, sc.period_us),
        reference=NS(lateness=lateness_summary(ref, sc.period_us)) if ref.size else None),
     sc.expect.timing, realtime=True,
 ) if sc.expect.timing is not None else []
-out = {
+out.update({
     "vs_floor_failed": [ch.name.split(".")[1].split("_")[0] for ch in judged if not ch.passed],
     "granted": f"{granted.policy or 'normal'} {granted.priority or ''}".strip(), "cycles": n,
     "p99": p(late, 99), "floor_p99": p(ref, 99), "max": p(late, 100), "floor_max": p(ref, 100),
-    "loop": [int((late > t).sum()) for t in th], "floor": [int((ref > t).sum()) for t in th],
-    "by4": np.bincount(np.flatnonzero((late > 5) & (late < 50)) % 4, minlength=4).tolist(),
-    "floor_by4": np.bincount(after[hit], minlength=4).tolist(), "tick": tick,
-    "raw_loop": [round(float(x), 2) for x in late], "raw_floor": [round(float(x), 2) for x in ref],
-}
+    "tick": tick,
+})
 with open(c["out"], "w") as f:
     f.write(json.dumps(out))
 """
+)
 
 
 def bare_run(

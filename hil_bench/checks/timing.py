@@ -91,7 +91,7 @@ def timing_checks(
                     note=f"bare sleep loop in the same run: {ref_val}",
                 )
             )
-    out += _vs_floor_checks(t, expect, realtime=realtime)
+    out += vs_floor_checks(t, expect, realtime=realtime)
     comp = t.compute_us.p99 if t.compute_us is not None else None
     c = at_most("timing.p99_compute_us", comp, expect.p99_compute_us)
     if c is not None:
@@ -99,9 +99,7 @@ def timing_checks(
     return out
 
 
-def _vs_floor_checks(
-    t: TimingSummary, expect: TimingExpect, *, realtime: bool
-) -> list[CheckResult]:
+def vs_floor_checks(t: TimingSummary, expect: TimingExpect, *, realtime: bool) -> list[CheckResult]:
     """Lateness over the concurrent floor's, each divided by at least the floor resolution."""
     out: list[CheckResult] = []
     ref = t.reference.lateness if t.reference is not None else None

@@ -42,11 +42,14 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from hil_bench.core.rtinfo import RealtimeInfo, RtRequest
 from hil_bench.run.tick import TickGrid
 from hil_bench.run.tick import measure as measure_grid
+
+if TYPE_CHECKING:
+    from hil_bench.scenario.schema import RealtimeSettings
 
 RtPolicy = Literal["fifo", "rr"]
 
@@ -77,6 +80,21 @@ class RtSettings:
     mlock: bool = True
     rttime_limit_ms: float = 200.0
     tick_clearance: bool = True  # the loop's deadlines placed clear of the kernel's tick
+
+    @classmethod
+    def of(cls, config: RealtimeSettings, request: RtRequest) -> RtSettings:
+        """A scenario's ``host.realtime`` with the request that applies (``--rt`` over
+        the scenario's own, or "off" where the mode allows none)."""
+        return cls(
+            request=request,
+            policy=config.policy,
+            priority=config.priority,
+            loop_cpu=config.loop_cpu,
+            emulator_cpu=config.emulator_cpu,
+            mlock=config.mlock,
+            rttime_limit_ms=config.rttime_limit_ms,
+            tick_clearance=config.tick_clearance,
+        )
 
 
 class OsApi(Protocol):

@@ -95,7 +95,7 @@ from hil_bench.run.supervisor import (
     StopKind,
     Supervisor,
 )
-from hil_bench.run.tick import TickGrid, clear_shift, first_deadline, keep_clear_ns
+from hil_bench.run.tick import TickGrid, place
 from hil_bench.scenario.schema import Scenario, reference_arrays
 
 #: Signals that stop a run safely (DISABLE, report kept); the CLI exits 128 + n.
@@ -391,16 +391,7 @@ class Runner:
             # a lock-step loop never blocks: under SCHED_FIFO it would starve its CPU
             self.notes.append(f"--rt={request} ignored: real-time policy is for realtime mode")
             request = "off"
-        return RtSettings(
-            request=request,
-            policy=rt.policy,
-            priority=rt.priority,
-            loop_cpu=rt.loop_cpu,
-            emulator_cpu=rt.emulator_cpu,
-            mlock=rt.mlock,
-            rttime_limit_ms=rt.rttime_limit_ms,
-            tick_clearance=rt.tick_clearance,
-        )
+        return RtSettings.of(rt, request)
 
     @contextmanager
     def _realtime(self, peer: Peer) -> Iterator[None]:
@@ -447,12 +438,10 @@ class Runner:
             g.tick_note = tick
             return base
         g.tick_period_us = tick.period_ns / 1000
-        spans = keep_clear_ns(self.period_ns, self.floor.offset_ns)
-        placed = clear_shift(base, self.period_ns, tick, spans)
+        t0, placed = place(base, self.period_ns, tick, self.floor.offset_ns, self.clock.now_ns())
         if isinstance(placed, str):
             g.tick_note = placed
             return base
-        t0 = first_deadline(base, placed.shift_ns, self.period_ns, self.clock.now_ns())
         g.tick_shift_us = round((t0 - base) / 1000, 1)
         g.tick_after_deadline_us = [round(x / 1000, 1) for x in placed.after_deadline_ns]
         return t0

@@ -198,6 +198,18 @@ def first_deadline(base_ns: int, shift_ns: int, period_ns: int, now_ns: int) -> 
     return earliest + (base_ns + shift_ns - earliest) % period_ns
 
 
+def place(
+    base_ns: int, period_ns: int, grid: TickGrid, floor_offset_ns: int | None, now_ns: int
+) -> tuple[int, Placement | str]:
+    """The loop's first deadline, clear of the tick and of the floor's deadlines
+    ``floor_offset_ns`` after the loop's (None: no floor), and how it was placed; or
+    ``base_ns`` (a period after ENABLE) and why nothing was placed."""
+    placed = clear_shift(base_ns, period_ns, grid, keep_clear_ns(period_ns, floor_offset_ns))
+    if isinstance(placed, str):
+        return base_ns, placed
+    return first_deadline(base_ns, placed.shift_ns, period_ns, now_ns), placed
+
+
 def _distance(x: int, span: tuple[int, int], period_ns: int) -> int:
     """How far ``x`` is from ``span`` on a circle of ``period_ns`` (0 inside it)."""
     lo, hi = span[0] % period_ns, span[1] % period_ns
@@ -212,5 +224,6 @@ __all__ = [
     "first_deadline",
     "keep_clear_ns",
     "measure",
+    "place",
     "tick_period_ns",
 ]
